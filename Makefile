@@ -61,6 +61,7 @@ SHARED    := $(BUILD)/lib/libshdda.so.$(VERSION)
 
 .PHONY: all deps check-deps test test-normal test-san unit bench demo install clean
 .DELETE_ON_ERROR:
+.SECONDARY:
 
 all: $(STATIC) $(SHARED) $(TOOLS)
 

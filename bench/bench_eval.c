@@ -73,10 +73,18 @@ static double pt_err(const sh_surf_point *a, const sh_surf_point *b)
     return e;
 }
 
+static int run(int N, int np);
+
 int main(int argc, char **argv)
 {
-    int N = argc > 1 ? atoi(argv[1]) : 15;
-    int np = argc > 2 ? atoi(argv[2]) : 20000;
+    if (argc > 1)
+        return run(atoi(argv[1]), argc > 2 ? atoi(argv[2]) : 20000);
+    /* default: the paper's degree and the VCCTL data's full degree */
+    return run(15, 20000) || run(31, 10000);
+}
+
+static int run(int N, int np)
+{
     sh_init();
     sh_anm *a = NULL;
     sh_shape *s = NULL;
@@ -146,7 +154,15 @@ int main(int argc, char **argv)
            best_naive / best_single, kflop * 1e3 / best_single * 1e-9);
     printf("| packed, batch of 8 (sh_shape_eval_batch) | %.3f | %.0f× faster | %.2f | 0 |\n",
            best_batch * 1e6, best_naive / best_batch, kflop * 1e3 / best_batch * 1e-9);
-    printf("\nTargets (issue 2): one point <= 0.5 µs, batched <= 0.25 µs per point.\n\n");
+    /* SPEC §3: the flop-bound limit is about 16 M evaluations/s per core
+     * with AVX-512 (8 M with AVX2) at N = 15, scaled by (n, m) pairs */
+    double limit_us = 1.0 / 16.0 * (kflop / 7.1);
+    printf("\nFlop-bound limit (SPEC §3, AVX-512): %.4f µs per evaluation; the batched path "
+           "runs at %.0f %% of it, one point at %.0f %%.\n", limit_us,
+           100.0 * limit_us / (best_batch * 1e6), 100.0 * limit_us / (best_single * 1e6));
+    if (N == 15)
+        printf("Targets (issue 2): one point <= 0.5 µs, batched <= 0.25 µs per point.\n");
+    printf("\n");
     bench_sink = out[np / 2].x[0];
     free(th); free(ph); free(out);
     sh_eval_ws_free(w);

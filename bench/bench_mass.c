@@ -4,6 +4,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
+#include <math.h>
+#include <string.h>
 
 #include "shdda/io.h"
 #include "shdda/mass.h"
@@ -30,48 +32,63 @@ static sh_shape *load(const char *path, int N)
     return s;
 }
 
+static double rel(double a, double b) { return fabs(a - b) / fabs(b); }
+
 int main(void)
 {
-    static const struct { const char *path; int N; } cases[] = {
-        {"samples/vcctl-ottawa-sand/Ottawa-sand-anm-20001.dat", 14},
-        {"samples/vcctl-ottawa-sand/Ottawa-sand-anm-20001.dat", 30},
-    };
-    int fails = 0;
-    for (int c = 0; c < 2; c++) {
-        sh_shape *s = load(cases[c].path, cases[c].N);
-        if (!s) {
-            fails++;
-            continue;
-        }
-        sh_mass m, ms;
-        sh_status st;
-        /* best of 5 batches, to damp machine noise */
-        double best = 1e30;
-        int reps = cases[c].N < 20 ? 50 : 10;
-        for (int b = 0; b < 5; b++) {
-            double t0 = now();
-            for (int r = 0; r < reps; r++)
-                if (sh_mass_exact(s, &m, &st) != SH_OK) {
-                    fprintf(stderr, "bench_mass: %s\n", st.msg);
-                    return 1;
-                }
-            double t = (now() - t0) / reps;
-            if (t < best)
-                best = t;
-        }
-        printf("bench_mass exact N=%d %.3f ms/shape  (V %.9g, S %.9g)\n",
-               s->N, best * 1e3, m.volume, m.area);
-        if (sh_shape_prepare(s, &st) != SH_OK) {
-            fprintf(stderr, "bench_mass: %s\n", st.msg);
-            return 1;
-        }
-        double t0 = now();
-        for (int r = 0; r < 10; r++)
-            sh_mass_simplex(s, 65, 65, &ms, &st);
-        printf("bench_mass simplex65 N=%d %.3f ms/shape  (volume rel err "
-               "%.2e)\n", s->N, (now() - t0) / 10 * 1e3,
-               (ms.volume - m.volume) / m.volume);
-        sh_shape_free(s);
+    static const char *grains[] = {
+        "20001", "20002", "20013", "20039", "20066", "20072", "20076", "20088"};
+    char cpu[256] = "unknown";
+    FILE *f = fopen("/proc/cpuinfo", "r");
+    if (f) {
+        char line[512];
+        while (fgets(line, sizeof line, f))
+            if (!strncmp(line, "model name", 10)) {
+                char *p = strchr(line, ':');
+                if (p) { p += 2; p[strcspn(p, "\n")] = 0; snprintf(cpu, sizeof cpu, "%s", p); }
+                break;
+            }
+        fclose(f);
     }
+    printf("## Mass properties: exact quadrature vs the paper's simplex integration\n\n");
+    printf("machine: %s, one core. Exact = divergence theorem, Gauss-Legendre x trapezoid; "
+           "simplex = paper's method on the 65x65 mesh. Errors relative to exact.\n\n", cpu);
+    printf("| grain | N | exact ms | simplex ms | simplex/exact time | simplex volume err | "
+           "simplex max principal-moment err |\n|---|---|---|---|---|---|---|\n");
+    int fails = 0;
+    for (int N = 15; N <= 31; N += 16)
+        for (unsigned g = 0; g < sizeof grains / sizeof grains[0]; g++) {
+            char path[256];
+            snprintf(path, sizeof path, "samples/vcctl-ottawa-sand/Ottawa-sand-anm-%s.dat", grains[g]);
+            sh_shape *s = load(path, N - 1);
+            if (!s) { fails++; continue; }
+            sh_mass m, ms;
+            sh_status st;
+            if (sh_shape_prepare(s, &st) != SH_OK) {
+                fprintf(stderr, "bench_mass: %s\n", st.msg);
+                return 1;
+            }
+            double best = 1e30, bests = 1e30;
+            int reps = N < 20 ? 20 : 5;
+            for (int b = 0; b < 3; b++) {
+                double t0 = now();
+                for (int r = 0; r < reps; r++)
+                    sh_mass_exact(s, &m, &st);
+                double t = (now() - t0) / reps;
+                if (t < best) best = t;
+                t0 = now();
+                for (int r = 0; r < reps; r++)
+                    sh_mass_simplex(s, 65, 65, &ms, &st);
+                t = (now() - t0) / reps;
+                if (t < bests) bests = t;
+            }
+            double ep = 0;
+            for (int k = 0; k < 3; k++)
+                ep = fmax(ep, rel(ms.principal[k], m.principal[k]));
+            printf("| %s | %d | %.3f | %.3f | %.2f | %.2e | %.2e |\n", grains[g], s->N, best * 1e3,
+                   bests * 1e3, bests / best, rel(ms.volume, m.volume), ep);
+            sh_shape_free(s);
+        }
+    printf("\n");
     return fails ? 1 : 0;
 }

@@ -19,7 +19,15 @@
 #include "shdda/mass.h"
 #include "legendre.h"
 
+/* Batch width: 8 points per pass with AVX-512 (32 vector registers hold
+ * the 18 accumulators), 4 with AVX/AVX2, 2 otherwise (SSE2). */
+#if defined(__AVX512F__)
 #define LANES 8
+#elif defined(__AVX__)
+#define LANES 4
+#else
+#define LANES 2
+#endif
 #define PACKW 8
 
 struct sh_eval_ws {
@@ -172,6 +180,67 @@ static inline void trig_next(int m, double phi, double c1, double s1,
  * A pack entry is two v4d: (cx, cy, cz, 0) and (sx, sy, sz, 0). */
 typedef double v4d __attribute__((vector_size(32), aligned(32)));
 
+#ifndef __AVX__
+/* Without AVX, GCC lowers scalar-times-vector through the stack (store-
+ * forwarding stalls): use plain arrays that it vectorises with SSE2. */
+static inline __attribute__((always_inline)) void
+eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
+         double theta, double phi, int order, sh_surf_point *out)
+{
+    const double *P = w->P, *dP = w->dP, *d2P = w->d2P;
+    double st, ct, sp, cp;
+    sincos(theta, &st, &ct);
+    sincos(phi, &sp, &cp);
+    sh_leg_eval_padded(&w->tab, ct, st, w->P,
+                       order >= 1 ? w->dP : NULL, order >= 2 ? w->d2P : NULL);
+    double x[3] = {0}, xt[3] = {0}, xp[3] = {0}, xtt[3] = {0}, xtp[3] = {0},
+           xpp[3] = {0};
+    double cm = 1.0, sm = 0.0;
+    int k = 0;
+    for (int m = 0; m <= N; m++) {
+        double a0[PACKW] = {0}, a1[PACKW] = {0}, a2[PACKW] = {0};
+        for (int n = m, j = LEG_PIDX(N, m, m); n <= N; n++, k++, j++) {
+            const double *q = pack + PACKW * k;
+            double p = P[j];
+            for (int i = 0; i < PACKW; i++)
+                a0[i] += p * q[i];
+            if (order >= 1) {
+                double d = dP[j];
+                for (int i = 0; i < PACKW; i++)
+                    a1[i] += d * q[i];
+            }
+            if (order >= 2) {
+                double d = d2P[j];
+                for (int i = 0; i < PACKW; i++)
+                    a2[i] += d * q[i];
+            }
+        }
+        double dm = m;
+        for (int c = 0; c < 3; c++) {
+            double v = a0[c] * cm + a0[4 + c] * sm;
+            x[c] += v;
+            if (order >= 1) {
+                xt[c] += a1[c] * cm + a1[4 + c] * sm;
+                xp[c] += dm * (a0[4 + c] * cm - a0[c] * sm);
+            }
+            if (order >= 2) {
+                xtt[c] += a2[c] * cm + a2[4 + c] * sm;
+                xtp[c] += dm * (a1[4 + c] * cm - a1[c] * sm);
+                xpp[c] -= dm * dm * v;
+            }
+        }
+        trig_next(m, phi, cp, sp, &cm, &sm);
+    }
+    for (int c = 0; c < 3; c++) {
+        out->x[c] = x[c];
+        out->xt[c] = xt[c];
+        out->xp[c] = xp[c];
+        out->xtt[c] = xtt[c];
+        out->xtp[c] = xtp[c];
+        out->xpp[c] = xpp[c];
+    }
+}
+#else
 static inline __attribute__((always_inline)) void
 eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
          double theta, double phi, int order, sh_surf_point *out)
@@ -192,6 +261,7 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
         v4d c0 = z, s0 = z, c1 = z, s1 = z, c2 = z, s2 = z;
         v4d e0 = z, f0 = z, e1 = z, f1 = z, e2 = z, f2 = z;
         int n = m, j = LEG_PIDX(N, m, m);
+#ifdef __AVX__
         for (; n + 1 <= N; n += 2, k += 2, j += 2) {
             v4d qc = q[2 * k], qs = q[2 * k + 1], rc = q[2 * k + 2], rs = q[2 * k + 3];
             double p = P[j], pn = P[j + 1];
@@ -205,12 +275,13 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
                 c2 += d * qc; s2 += d * qs; e2 += dn * rc; f2 += dn * rs;
             }
         }
-        if (n <= N) {
+#endif
+        /* (without AVX only 16 vector registers: one accumulator set) */
+        for (; n <= N; n++, k++, j++) {
             v4d qc = q[2 * k], qs = q[2 * k + 1];
             c0 += P[j] * qc; s0 += P[j] * qs;
             if (order >= 1) { c1 += dP[j] * qc; s1 += dP[j] * qs; }
             if (order >= 2) { c2 += d2P[j] * qc; s2 += d2P[j] * qs; }
-            k++;
         }
         c0 += e0; s0 += f0;
         double dm = m;
@@ -237,6 +308,8 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
         out->xpp[c] = xpp[c];
     }
 }
+
+#endif /* __AVX__ */
 
 void sh_shape_eval(const sh_shape *s, int chart, double theta, double phi,
                    int order, sh_surf_point *out, sh_eval_ws *w)
@@ -322,14 +395,14 @@ static void leg_eval8(const sh_leg_tab *t, const double *x, const double *s,
     }
 }
 
-typedef double v8d __attribute__((vector_size(64), aligned(64)));
+typedef double vL __attribute__((vector_size(8 * LANES), aligned(8 * LANES)));
 
 static inline __attribute__((always_inline)) void
 eval_block(const double *restrict pack, int N, sh_eval_ws *w,
            const double *theta, const double *phi, int cnt, int order,
            sh_surf_point *out)
 {
-    v8d xs, ss, c1, s1, cm, sm;
+    vL xs, ss, c1, s1, cm, sm;
     for (int l = 0; l < LANES; l++) {
         double t = l < cnt ? theta[l] : 1.0, p = l < cnt ? phi[l] : 0.0;
         double a, b;
@@ -346,35 +419,35 @@ eval_block(const double *restrict pack, int N, sh_eval_ws *w,
     memcpy(xa, &xs, sizeof xa);
     memcpy(sa, &ss, sizeof sa);
     leg_eval8(&w->tab, xa, sa, w->P8, w->dP8, w->d2P8, order);
-    const v8d *P = (const v8d *)w->P8, *dP = (const v8d *)w->dP8,
-              *d2P = (const v8d *)w->d2P8;
-    const v8d z = {0};
+    const vL *P = (const vL *)w->P8, *dP = (const vL *)w->dP8,
+              *d2P = (const vL *)w->d2P8;
+    const vL z = {0};
     /* X[d][c]: d = x, xt, xp, xtt, xtp, xpp; c = coordinate */
-    v8d X0[3] = {z, z, z}, X1[3] = {z, z, z}, X2[3] = {z, z, z},
+    vL X0[3] = {z, z, z}, X1[3] = {z, z, z}, X2[3] = {z, z, z},
         X3[3] = {z, z, z}, X4[3] = {z, z, z}, X5[3] = {z, z, z};
     int k = 0;
     for (int m = 0; m <= N; m++) {
-        v8d a0[6] = {z, z, z, z, z, z}, a1[6] = {z, z, z, z, z, z},
+        vL a0[6] = {z, z, z, z, z, z}, a1[6] = {z, z, z, z, z, z},
             a2[6] = {z, z, z, z, z, z};
         for (int n = m; n <= N; n++, k++) {
             const double *q = pack + PACKW * k;
-            v8d p = P[k];
+            vL p = P[k];
             a0[0] += q[0] * p; a0[1] += q[1] * p; a0[2] += q[2] * p;
             a0[3] += q[4] * p; a0[4] += q[5] * p; a0[5] += q[6] * p;
             if (order >= 1) {
-                v8d d = dP[k];
+                vL d = dP[k];
                 a1[0] += q[0] * d; a1[1] += q[1] * d; a1[2] += q[2] * d;
                 a1[3] += q[4] * d; a1[4] += q[5] * d; a1[5] += q[6] * d;
             }
             if (order >= 2) {
-                v8d d = d2P[k];
+                vL d = d2P[k];
                 a2[0] += q[0] * d; a2[1] += q[1] * d; a2[2] += q[2] * d;
                 a2[3] += q[4] * d; a2[4] += q[5] * d; a2[5] += q[6] * d;
             }
         }
         double dm = m, dm2 = (double)m * m;
         for (int c = 0; c < 3; c++) {
-            v8d v = a0[c] * cm + a0[3 + c] * sm;
+            vL v = a0[c] * cm + a0[3 + c] * sm;
             X0[c] += v;
             if (order >= 1) {
                 X1[c] += a1[c] * cm + a1[3 + c] * sm;
@@ -394,7 +467,7 @@ eval_block(const double *restrict pack, int N, sh_eval_ws *w,
                 cm[l] = b;
             }
         } else {
-            v8d cn = cm * c1 - sm * s1;
+            vL cn = cm * c1 - sm * s1;
             sm = sm * c1 + cm * s1;
             cm = cn;
         }
