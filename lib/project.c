@@ -1,0 +1,1113 @@
+/* Closest point on an SH-body surface (shdda/contact.h, docs/CONTACT.md).
+ *
+ *  - nearest grid vertex: a k-d tree over the 65 x 65 body-frame vertices,
+ *    pruned with floating-point-safe plane bounds, ties broken by the lowest
+ *    index, so the answer is bit-identical to a brute-force scan;
+ *  - SH_PROJ_NEWTON: Newton on f = |x - p|^2 / 2 with a positive-definiteness
+ *    check (Gauss-Newton step otherwise), a metric trust region and a
+ *    backtracking line search, on the chart where the iterate is far from the
+ *    chart's poles;
+ *  - SH_PROJ_FIRST / SH_PROJ_HUWALLNER: the paper's iterations (Eq. 43-52),
+ *    chart 0, analytic derivatives;
+ *  - global mode: branch and bound over parameter cells with rigorous lower
+ *    bounds (Bernstein inequalities for the trigonometric polynomial
+ *    x(theta, phi)), Newton from every cell whose centre beats the best.
+ */
+#define _GNU_SOURCE
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <omp.h>
+#include "shdda/contact.h"
+
+#define NG SH_PROJ_GRID
+#define NV (NG * NG)
+#define LEAF 8
+#define POLE_SIN 0.3420201433256687   /* sin(20 deg): switch chart below */
+#define GLOBAL_MAX_CELLS 400000
+#define GLOBAL_MAX_LEVEL 40
+
+/* ---- small vector helpers ---------------------------------------------*/
+static inline double dot(const double a[3], const double b[3])
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+static inline void cross(const double a[3], const double b[3], double c[3])
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+static inline double norm(const double a[3]) { return sqrt(dot(a, a)); }
+
+/* ---- index --------------------------------------------------------------*/
+typedef struct kd_node {
+    double split;       /* split value (inner) */
+    int axis;           /* 0..2 inner, -1 leaf */
+    int lo, hi;         /* leaf: point range [lo, hi) in perm order;
+                           inner: children node ids */
+} kd_node;
+
+typedef struct root_cell {
+    double x[3], xt[3], xp[3];
+    double rad;         /* rigorous radius of the cell's surface patch about x */
+    double r2;          /* rigorous second-order Taylor remainder bound */
+} root_cell;
+
+struct sh_proj_index {
+    int N;
+    double *v;          /* NV x 3 vertices, grid order */
+    double *pv;         /* NV x 3 vertices in tree order */
+    int *perm;          /* tree order -> grid index */
+    kd_node *nodes;
+    int nnodes;
+    /* global mode */
+    double Mnorm;       /* |(sup|x|, sup|y|, sup|z|)|, rigorous */
+    root_cell *cells;   /* NV root cells, centred at the vertices */
+    double size;        /* r_max of the shape (length scale) */
+    double centroid[3];
+    double *hcell;      /* NV sampled cell radii (x 1.25): heuristic basin check */
+    double hmax;
+    int radial;         /* 1 if x(theta, phi) = r u(theta, phi) about the
+                           body origin (anm shapes): radial test is exact */
+};
+
+struct sh_proj_ws {
+    int N;
+    sh_eval_ws *ev;
+    /* global mode cell stack */
+    size_t cap;
+    struct gcell { double t, p, ht, hp; int level; } *stack;
+    int *cand;          /* NV: range-query results */
+};
+
+sh_proj_ws *sh_proj_ws_alloc(int N)
+{
+    if (N < 0 || N > SH_NMAX)
+        return NULL;
+    sh_proj_ws *w = calloc(1, sizeof *w);
+    if (!w)
+        return NULL;
+    w->N = N;
+    w->ev = sh_eval_ws_alloc(N);
+    w->cap = 4096;
+    w->stack = malloc(w->cap * sizeof *w->stack);
+    w->cand = malloc(NV * sizeof(int));
+    if (!w->ev || !w->stack || !w->cand) {
+        sh_proj_ws_free(w);
+        return NULL;
+    }
+    return w;
+}
+
+void sh_proj_ws_free(sh_proj_ws *w)
+{
+    if (!w)
+        return;
+    sh_eval_ws_free(w->ev);
+    free(w->stack);
+    free(w->cand);
+    free(w);
+}
+
+static const double *g_sort_v; /* only used during build (single thread) */
+static int g_sort_axis;
+static int cmp_axis(const void *a, const void *b)
+{
+    int i = *(const int *)a, j = *(const int *)b;
+    double x = g_sort_v[3 * i + g_sort_axis], y = g_sort_v[3 * j + g_sort_axis];
+    return x < y ? -1 : x > y ? 1 : (i - j);
+}
+
+static int kd_build(sh_proj_index *ix, int lo, int hi)
+{
+    int id = ix->nnodes++;
+    kd_node *nd = &ix->nodes[id];
+    if (hi - lo <= LEAF) {
+        nd->axis = -1;
+        nd->lo = lo;
+        nd->hi = hi;
+        return id;
+    }
+    double mn[3] = {INFINITY, INFINITY, INFINITY}, mx[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int k = lo; k < hi; k++)
+        for (int c = 0; c < 3; c++) {
+            double t = ix->v[3 * ix->perm[k] + c];
+            mn[c] = fmin(mn[c], t);
+            mx[c] = fmax(mx[c], t);
+        }
+    int ax = 0;
+    for (int c = 1; c < 3; c++)
+        if (mx[c] - mn[c] > mx[ax] - mn[ax])
+            ax = c;
+    g_sort_v = ix->v;
+    g_sort_axis = ax;
+    qsort(ix->perm + lo, hi - lo, sizeof(int), cmp_axis);
+    int mid = (lo + hi) / 2;
+    /* left: [lo, mid) all <= split, right: [mid, hi) all >= split */
+    double split = ix->v[3 * ix->perm[mid] + ax];
+    int l = kd_build(ix, lo, mid);
+    int r = kd_build(ix, mid, hi);
+    nd = &ix->nodes[id];
+    nd->axis = ax;
+    nd->split = split;
+    nd->lo = l;
+    nd->hi = r;
+    return id;
+}
+
+/* Bernstein: x restricted to any theta- or phi-line is a trigonometric
+ * polynomial of degree <= N with sup <= sup over the sphere, so each partial
+ * derivative costs at most a factor N.  Sampling on a grid with spacings dt,
+ * dp gives sup|x_c| <= S_c / (1 - N (dt + dp) / 2). */
+static void global_sup(const sh_shape *s, sh_eval_ws *ev, double *Mnorm)
+{
+    int N = s->N, nt = 12 * N + 1, np = 24 * N;
+    if (N < 1) {
+        nt = 3;
+        np = 4;
+    }
+    double dt = M_PI / (nt - 1), dp = 2 * M_PI / np, S[3] = {0, 0, 0};
+    double th[8], ph[8];
+    sh_surf_point sp[8];
+    size_t total = (size_t)nt * np, i = 0;
+    while (i < total) {
+        int cnt = 0;
+        for (; cnt < 8 && i + cnt < total; cnt++) {
+            size_t q = i + cnt;
+            th[cnt] = (double)(q / np) * dt;
+            ph[cnt] = (double)(q % np) * dp;
+        }
+        sh_shape_eval_batch(s, 0, cnt, th, ph, 0, sp, ev);
+        for (int l = 0; l < cnt; l++)
+            for (int c = 0; c < 3; c++)
+                S[c] = fmax(S[c], fabs(sp[l].x[c]));
+        i += cnt;
+    }
+    double f = 1.0 - N * (dt + dp) / 2;
+    *Mnorm = norm(S) / f * (1 + 1e-12);
+}
+
+/* Rigorous bound of |x(c + d) - x(c) - J d| for |d_theta| <= ht,
+ * |d_phi| <= hp, from the second derivatives at c and the Bernstein bound
+ * of the third ones. */
+static double taylor_r2(const sh_surf_point *sp, double ht, double hp, int N,
+                        double Mnorm)
+{
+    double H = ht + hp, n2 = (double)N * N;
+    double d2 = norm(sp->xtt) * ht * ht + 2 * norm(sp->xtp) * ht * hp +
+                norm(sp->xpp) * hp * hp;
+    double a = 0.5 * (d2 + n2 * N * Mnorm * H * H * H);
+    double b = 0.5 * n2 * Mnorm * H * H;
+    return fmin(a, b) * (1 + 1e-12);
+}
+
+static inline double vtheta(int i) { return (i + 0.5) * M_PI / NG; }
+static inline double vphi(int j) { return 2.0 * M_PI * j / NG; }
+
+sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
+{
+    if (!s || !s->prepared) {
+        sh_status_set(st, SH_EUSAGE, "shape is not prepared");
+        return NULL;
+    }
+    sh_proj_index *ix = calloc(1, sizeof *ix);
+    sh_eval_ws *ev = sh_eval_ws_alloc(s->N);
+    if (!ix || !ev)
+        goto nomem;
+    ix->N = s->N;
+    ix->v = malloc(3 * NV * sizeof(double));
+    ix->pv = malloc(3 * NV * sizeof(double));
+    ix->perm = malloc(NV * sizeof(int));
+    ix->nodes = malloc(2 * (NV / LEAF + 2) * 2 * sizeof(kd_node));
+    ix->cells = malloc(NV * sizeof(root_cell));
+    ix->hcell = malloc(NV * sizeof(double));
+    if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells)
+        goto nomem;
+    global_sup(s, ev, &ix->Mnorm);
+    const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
+    double th[8], ph[8];
+    sh_surf_point sp[8];
+    int radial = 1;
+    for (int i = 0; i < NV;) {
+        int cnt = 0;
+        for (; cnt < 8 && i + cnt < NV; cnt++) {
+            th[cnt] = vtheta((i + cnt) / NG);
+            ph[cnt] = vphi((i + cnt) % NG);
+        }
+        sh_shape_eval_batch(s, 0, cnt, th, ph, 2, sp, ev);
+        for (int l = 0; l < cnt; l++) {
+            root_cell *rc = &ix->cells[i + l];
+            memcpy(rc->x, sp[l].x, sizeof rc->x);
+            memcpy(rc->xt, sp[l].xt, sizeof rc->xt);
+            memcpy(rc->xp, sp[l].xp, sizeof rc->xp);
+            rc->r2 = taylor_r2(&sp[l], ht, hp, s->N, ix->Mnorm);
+            rc->rad = (norm(sp[l].xt) * ht + norm(sp[l].xp) * hp + rc->r2) *
+                      (1 + 1e-12);
+            memcpy(ix->v + 3 * (i + l), sp[l].x, 3 * sizeof(double));
+            double u[3] = {sin(th[l]) * cos(ph[l]), sin(th[l]) * sin(ph[l]),
+                           cos(th[l])}, c[3];
+            cross(sp[l].x, u, c);
+            if (norm(c) > 1e-10 * norm(sp[l].x) || dot(sp[l].x, u) <= 0)
+                radial = 0;
+        }
+        i += cnt;
+    }
+    ix->radial = radial;
+    /* sampled cell radii: corners and edge midpoints of each cell */
+    ix->hmax = 0;
+    for (int k = 0; k < NV; k++) {
+        double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0;
+        for (int a = -1; a <= 1; a++)
+            for (int b = -1; b <= 1; b++) {
+                if (!a && !b)
+                    continue;
+                sh_surf_point q;
+                sh_shape_eval(s, 0, tc + a * ht, pc + b * hp, 0, &q, ev);
+                double d[3] = {q.x[0] - ix->v[3 * k], q.x[1] - ix->v[3 * k + 1],
+                               q.x[2] - ix->v[3 * k + 2]};
+                h = fmax(h, norm(d));
+            }
+        ix->hcell[k] = 1.25 * h;
+        ix->hmax = fmax(ix->hmax, ix->hcell[k]);
+    }
+    ix->size = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
+    memcpy(ix->centroid, s->mass.centroid, sizeof ix->centroid);
+    for (int k = 0; k < NV; k++)
+        ix->perm[k] = k;
+    ix->nnodes = 0;
+    kd_build(ix, 0, NV);
+    for (int k = 0; k < NV; k++)
+        memcpy(ix->pv + 3 * k, ix->v + 3 * ix->perm[k], 3 * sizeof(double));
+    sh_eval_ws_free(ev);
+    return ix;
+nomem:
+    sh_eval_ws_free(ev);
+    sh_proj_index_free(ix);
+    sh_status_set(st, SH_ENOMEM, "out of memory for the projection index");
+    return NULL;
+}
+
+void sh_proj_index_free(sh_proj_index *ix)
+{
+    if (!ix)
+        return;
+    free(ix->v);
+    free(ix->pv);
+    free(ix->perm);
+    free(ix->nodes);
+    free(ix->cells);
+    free(ix->hcell);
+    free(ix);
+}
+
+const double *sh_proj_vertex(const sh_proj_index *ix, int v)
+{
+    return ix->v + 3 * v;
+}
+
+/* Exact floating-point comparisons: d2 is computed from the same doubles
+ * with the same expression as a brute-force scan; a subtree is skipped only
+ * if its plane bound (a true lower bound in floating point, by monotonicity
+ * of rounding) is strictly larger than the best d2, so ties are visited and
+ * broken by the lowest grid index. */
+int sh_proj_nearest_vertex(const sh_proj_index *ix, const double p[3],
+                           double *d2out)
+{
+    int stack[64], sp = 0, best = -1;
+    double bd = INFINITY;
+    double bnd[64];
+    stack[sp] = 0;
+    bnd[sp++] = 0.0;
+    while (sp) {
+        sp--;
+        int id = stack[sp];
+        if (bnd[sp] > bd)
+            continue;
+        const kd_node *nd = &ix->nodes[id];
+        if (nd->axis < 0) {
+            for (int k = nd->lo; k < nd->hi; k++) {
+                const double *q = ix->pv + 3 * k;
+                double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
+                double d2 = dx * dx + dy * dy + dz * dz;
+                int g = ix->perm[k];
+                if (d2 < bd || (d2 == bd && g < best)) {
+                    bd = d2;
+                    best = g;
+                }
+            }
+            continue;
+        }
+        double diff = p[nd->axis] - nd->split, b2 = diff * diff;
+        int nearc = diff <= 0 ? nd->lo : nd->hi, farc = diff <= 0 ? nd->hi : nd->lo;
+        /* far child first on the stack (popped last) */
+        stack[sp] = farc;
+        bnd[sp++] = b2;
+        stack[sp] = nearc;
+        bnd[sp++] = 0.0;
+    }
+    if (d2out)
+        *d2out = bd;
+    return best;
+}
+
+/* All vertices with squared distance < r2 (grid indices into out). */
+static int kd_range(const sh_proj_index *ix, const double p[3], double r2, int *out)
+{
+    int stack[64], sp = 0, n = 0;
+    stack[sp++] = 0;
+    while (sp) {
+        const kd_node *nd = &ix->nodes[stack[--sp]];
+        if (nd->axis < 0) {
+            for (int k = nd->lo; k < nd->hi; k++) {
+                const double *q = ix->pv + 3 * k;
+                double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
+                if (dx * dx + dy * dy + dz * dz < r2)
+                    out[n++] = ix->perm[k];
+            }
+            continue;
+        }
+        double diff = p[nd->axis] - nd->split;
+        if (diff <= 0 || diff * diff < r2)
+            stack[sp++] = nd->lo;
+        if (diff >= 0 || diff * diff < r2)
+            stack[sp++] = nd->hi;
+    }
+    return n;
+}
+
+/* ---- options -------------------------------------------------------------*/
+void sh_proj_opts_default(sh_proj_opts *o)
+{
+    memset(o, 0, sizeof *o);
+    o->method = SH_PROJ_NEWTON;
+    o->tol = 1e-12;
+    o->max_iter = 30;
+    o->global = 0;
+    o->stop_rule = SH_PROJ_STOP_INCREMENT;
+    o->start = SH_PROJ_START_INDEX;
+    o->sign_check = 1;
+    o->multi_start = 0;
+}
+
+void sh_proj_opts_paper(sh_proj_opts *o, int method)
+{
+    sh_proj_opts_default(o);
+    o->method = method;
+    o->tol = 1e-5;
+    o->max_iter = 50;
+    o->start = SH_PROJ_START_SCAN;
+    o->sign_check = 0;
+    o->multi_start = 0;
+}
+
+/* ---- helpers ---------------------------------------------------------------*/
+static inline void canon(double *t, double *p)
+{
+    if (*t < 0) {
+        *t = -*t;
+        *p += M_PI;
+    } else if (*t > M_PI) {
+        *t = 2 * M_PI - *t;
+        *p += M_PI;
+    }
+    if (*p < 0 || *p >= 2 * M_PI) {
+        *p = fmod(*p, 2 * M_PI);
+        if (*p < 0)
+            *p += 2 * M_PI;
+        if (*p >= 2 * M_PI)
+            *p = 0;
+    }
+}
+
+/* Fill foot, normal, dist (unsigned), grad_norm from an evaluated point. */
+static void finish(const sh_surf_point *sp, const double p[3], sh_proj_result *r)
+{
+    double d[3] = {p[0] - sp->x[0], p[1] - sp->x[1], p[2] - sp->x[2]}, n[3];
+    memcpy(r->foot, sp->x, sizeof r->foot);
+    sh_surf_normal(sp, n);
+    memcpy(r->normal, n, sizeof r->normal);
+    double dn = dot(d, n), t[3];
+    for (int c = 0; c < 3; c++)
+        t[c] = d[c] - dn * n[c];
+    r->grad_norm = norm(t);
+    double dd = norm(d);
+    r->dist = dn < 0 ? -dd : dd;
+}
+
+/* Normal and certificate when the foot sits at a chart pole: use the
+ * other chart. */
+static void finish_chart(const sh_shape *s, const double p[3], int chart,
+                         double t, double ph, sh_surf_point *sp,
+                         sh_proj_result *r, sh_eval_ws *ev)
+{
+    double n[3];
+    if (sh_surf_normal(sp, n) <= 1e-8 * (norm(sp->xt) + 1e-300) * norm(sp->xt)) {
+        double t2, p2;
+        sh_chart_map(chart, t, ph, &t2, &p2);
+        sh_shape_eval(s, !chart, t2, p2, 1, sp, ev);
+    }
+    finish(sp, p, r);
+}
+
+/* ---- Newton ----------------------------------------------------------------*/
+/* Trust-region step: minimise g.d + d.H.d/2 subject to |J d| <= trust, with
+ * A = J^T J = [[E,F],[F,G]].  In orthonormal tangent coordinates (A = L L^T)
+ * the 2 x 2 subproblem is solved exactly via the eigenvalues of
+ * L^-1 H L^-T (secular equation by Newton on 1/|s|; hard case by the
+ * eigenvector).  Returns 1 if the unconstrained Newton step was taken (H
+ * positive definite, step inside); *pred is the model decrease. */
+static int tr_step(double E, double F, double G, double H00, double H01,
+                   double H11, double g0, double g1, double trust, double *d0,
+                   double *d1, double *pred)
+{
+    double l00 = sqrt(E), l10 = F / l00, l11 = sqrt(fmax(G - l10 * l10, 1e-300));
+    /* Li = L^-1 */
+    double i00 = 1 / l00, i10 = -l10 / (l00 * l11), i11 = 1 / l11;
+    /* gh = Li g */
+    double a0 = i00 * g0, a1 = i10 * g0 + i11 * g1;
+    /* Hh = Li H Li^T */
+    double t00 = i00 * H00, t01 = i00 * H01;              /* Li H, row 0 */
+    double t10 = i10 * H00 + i11 * H01, t11 = i10 * H01 + i11 * H11;
+    double h00 = t00 * i00, h01 = t00 * i10 + t01 * i11, h11 = t10 * i10 + t11 * i11;
+    /* eigen-decomposition of [[h00,h01],[h01,h11]] */
+    double tr = 0.5 * (h00 + h11), df = 0.5 * (h00 - h11);
+    double rad = hypot(df, h01), lam1 = tr - rad, lam2 = tr + rad;   /* lam1 <= lam2 */
+    double c, sn;   /* eigenvector of lam1: (c, sn) */
+    if (rad == 0) {
+        c = 1;
+        sn = 0;
+    } else {
+        double ang = 0.5 * atan2(2 * h01, h00 - h11);   /* lam2's vector */
+        c = -sin(ang);
+        sn = cos(ang);
+    }
+    /* gamma in eigenbasis: q1 = (c, sn) for lam1, q2 = (-sn, c) for lam2 */
+    double y1 = c * a0 + sn * a1, y2 = -sn * a0 + c * a1, s1, s2;
+    int newton = 0;
+    if (lam1 > 0) {
+        s1 = -y1 / lam1;
+        s2 = -y2 / lam2;
+        if (s1 * s1 + s2 * s2 <= trust * trust)
+            newton = 1;
+    }
+    if (!newton) {
+        /* find lam >= max(0, -lam1) with |s(lam)| = trust */
+        double lo = fmax(0.0, -lam1), lam = lo + 1e-14 * (fabs(lam1) + fabs(lam2) + 1e-300);
+        double gn = hypot(y1, y2);
+        if (fabs(y1) <= 1e-14 * gn && lam1 <= 0) {
+            /* hard case: step along the lam1 eigenvector to the boundary */
+            lam = -lam1;
+            s2 = lam2 + lam > 0 ? -y2 / (lam2 + lam) : 0;
+            double rem = trust * trust - s2 * s2;
+            s1 = rem > 0 ? sqrt(rem) : 0;
+            if (y1 > 0)
+                s1 = -s1;
+        } else {
+            lam = fmax(lo, gn / trust - lam1);   /* |s(lam)| <= trust here */
+            if (lam <= lo)
+                lam = lo + 1e-12 * (gn / trust + 1e-300);
+            for (int k = 0; k < 30; k++) {
+                double e1 = lam1 + lam, e2 = lam2 + lam;
+                s1 = -y1 / e1;
+                s2 = -y2 / e2;
+                double sn2 = s1 * s1 + s2 * s2, snn = sqrt(sn2);
+                /* phi(lam) = 1/|s| - 1/trust; phi' = (s1^2/e1 + s2^2/e2)/|s|^3 */
+                double phi = 1 / snn - 1 / trust;
+                double dphi = (s1 * s1 / e1 + s2 * s2 / e2) / (sn2 * snn);
+                double step = phi / dphi;
+                double nl = lam - step;
+                if (nl <= lo)
+                    nl = 0.5 * (lam + lo);
+                if (fabs(nl - lam) <= 1e-12 * lam) {
+                    lam = nl;
+                    break;
+                }
+                lam = nl;
+            }
+            s1 = -y1 / (lam1 + lam);
+            s2 = -y2 / (lam2 + lam);
+        }
+    }
+    /* back to (theta, phi): shat = (c s1 - sn s2, sn s1 + c s2); d = Li^T shat */
+    double u0 = c * s1 - sn * s2, u1 = sn * s1 + c * s2;
+    *d0 = i00 * u0 + i10 * u1;
+    *d1 = i11 * u1;
+    *pred = -(y1 * s1 + y2 * s2) - 0.5 * (lam1 * s1 * s1 + lam2 * s2 * s2);
+    return newton;
+}
+
+static int newton_local(const sh_shape *s, const double p[3], int chart,
+                        double t, double ph, const sh_proj_opts *o, double scale,
+                        sh_proj_result *r, sh_eval_ws *ev)
+{
+    sh_surf_point sp, tr;
+    int it = 0, conv = 0;
+    const double tol = o->tol * scale;
+    canon(&t, &ph);
+    if (sin(t) < POLE_SIN) {
+        double t2, p2;
+        sh_chart_map(chart, t, ph, &t2, &p2);
+        chart = !chart;
+        t = t2;
+        ph = p2;
+    }
+    sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+    double rv[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
+    double f = 0.5 * dot(rv, rv);
+    double trust = 0.25 * scale;        /* metric trust radius, length */
+    for (;;) {
+        if (sin(t) < POLE_SIN) {       /* switch chart near a pole */
+            double t2, p2;
+            sh_chart_map(chart, t, ph, &t2, &p2);
+            chart = !chart;
+            t = t2;
+            ph = p2;
+            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            for (int c = 0; c < 3; c++)
+                rv[c] = sp.x[c] - p[c];
+            f = 0.5 * dot(rv, rv);
+        }
+        double E = dot(sp.xt, sp.xt), F = dot(sp.xt, sp.xp), G = dot(sp.xp, sp.xp);
+        double g0 = dot(rv, sp.xt), g1 = dot(rv, sp.xp);
+        double det = E * G - F * F;
+        /* tangential residual |P_T (x - p)| = sqrt(g^T (J^T J)^-1 g) */
+        double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
+        double tn = sqrt(fmax(tn2, 0));
+        if (tn <= tol) {
+            conv = 1;
+            break;
+        }
+        if (it >= o->max_iter)
+            break;
+        double H00 = E + dot(rv, sp.xtt), H01 = F + dot(rv, sp.xtp),
+               H11 = G + dot(rv, sp.xpp);
+        double d0, d1, pred;
+        int pd = tr_step(E, F, G, H00, H01, H11, g0, g1, trust, &d0, &d1, &pred);
+        double sl = sqrt(fmax(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
+        double dmax = fmax(fabs(d0), fabs(d1));
+        if (dmax > 0.5) {   /* parameter-space cap (chart validity) */
+            double k = 0.5 / dmax;
+            d0 *= k;
+            d1 *= k;
+            sl *= k;
+            pred = -(g0 * d0 + g1 * d1) -
+                   0.5 * (H00 * d0 * d0 + 2 * H01 * d0 * d1 + H11 * d1 * d1);
+        }
+        double t2 = t + d0, p2 = ph + d1;
+        canon(&t2, &p2);
+        sh_shape_eval(s, chart, t2, p2, 2, &tr, ev);
+        it++;
+        double r2[3] = {tr.x[0] - p[0], tr.x[1] - p[1], tr.x[2] - p[2]};
+        double f2 = 0.5 * dot(r2, r2), ared = f - f2;
+        double rho = pred > 0 ? ared / pred : -1;
+        /* accept on a good ratio, or a small PD Newton step whose decrease is
+         * below rounding (quadratic-convergence regime) */
+        int small = pd && sl <= 1e-5 * scale && f2 <= f + 1e-13 * (f + scale * scale);
+        if (rho > 0.1 || small) {
+            if (rho > 0.75 && sl >= 0.99 * trust)
+                trust *= 2;
+            t = t2;
+            ph = p2;
+            sp = tr;
+            memcpy(rv, r2, sizeof rv);
+            f = f2;
+        } else {
+            trust = 0.25 * sl;
+            if (trust <= 1e-15 * scale) {
+                conv = tn <= 1e-9 * scale;  /* stagnation at rounding level */
+                break;
+            }
+        }
+    }
+    r->chart = chart;
+    r->theta = t;
+    r->phi = ph;
+    r->iter = it;
+    r->converged = conv;
+    finish_chart(s, p, chart, t, ph, &sp, r, ev);
+    return SH_OK;
+}
+
+/* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
+static double reflect(double psi_bar, double psi0, double dpsi)
+{
+    /* Eq. 51 */
+    if (psi_bar < psi0 - dpsi)
+        return psi0 + dpsi - fmod(psi0 - dpsi - psi_bar, 2 * dpsi);
+    if (psi_bar > psi0 + dpsi)
+        return psi0 - dpsi + fmod(psi_bar - psi0 - dpsi, 2 * dpsi);
+    return psi_bar;
+}
+
+static int paper_local(const sh_shape *s, const double p[3], int chart,
+                       double t0, double p0, const sh_proj_opts *o,
+                       sh_proj_result *r, sh_eval_ws *ev)
+{
+    const double dt = M_PI / NG, dp = 2 * M_PI / NG;
+    double t = t0, ph = p0;
+    sh_surf_point sp;
+    int it = 0, conv = 0;
+    sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+    while (it < o->max_iter) {
+        double v[3] = {p[0] - sp.x[0], p[1] - sp.x[1], p[2] - sp.x[2]};  /* I_k P */
+        double E = dot(sp.xt, sp.xt), F = dot(sp.xt, sp.xp), G = dot(sp.xp, sp.xp);
+        double b0 = dot(sp.xt, v), b1 = dot(sp.xp, v), det = E * G - F * F;
+        if (!(det > 0))
+            break;
+        double lt = (G * b0 - F * b1) / det, lp = (E * b1 - F * b0) / det;  /* Eq. 45 */
+        double n[3];
+        sh_surf_normal(&sp, n);
+        if (o->stop_rule == SH_PROJ_STOP_ANGLE) {
+            double vn = norm(v), c = vn > 0 ? dot(v, n) / vn : 1.0;
+            /* angle to n or to -n (inside points: angle ~ pi) */
+            double ang = acos(fmin(1.0, fabs(c)));
+            if (ang <= o->tol) {
+                conv = 1;
+                break;
+            }
+        }
+        double dth = lt, dph = lp;
+        if (o->method == SH_PROJ_HUWALLNER) {
+            double cp[3];   /* c'_k, Eq. 46 */
+            for (int c = 0; c < 3; c++)
+                cp[c] = lt * sp.xt[c] + lp * sp.xp[c];
+            double L = dot(sp.xtt, n), M = dot(sp.xtp, n), Nn = dot(sp.xpp, n);
+            double num = L * lt * lt + 2 * M * lt * lp + Nn * lp * lp;
+            double den = E * lt * lt + 2 * F * lt * lp + G * lp * lp;
+            double kn = den > 0 ? num / den : 0;    /* Eq. 47 */
+            double cpn = norm(cp);
+            if (kn != 0 && cpn > 0 && isfinite(kn)) {
+                double O[3], a[3], ia[3], cr[3];
+                for (int c = 0; c < 3; c++)
+                    O[c] = sp.x[c] + n[c] / kn;
+                for (int c = 0; c < 3; c++)
+                    a[c] = p[c] - O[c];
+                double an = norm(a), R = 1.0 / fabs(kn);
+                if (an > 0) {
+                    for (int c = 0; c < 3; c++)
+                        ia[c] = O[c] + a[c] / an * R - sp.x[c];   /* I_k A */
+                    cross(cp, ia, cr);
+                    double ds = sqrt(2 * norm(cr) / (fabs(kn) * cpn * cpn * cpn));
+                    if (dot(cp, ia) < 0)
+                        ds = -ds;                                  /* Eq. 50 */
+                    dth = lt * ds;
+                    dph = lp * ds;                                 /* Eq. 49 */
+                }
+            }
+        }
+        it++;
+        t = reflect(t + dth, t0, dt);     /* Eq. 51-52 */
+        ph = reflect(ph + dph, p0, dp);
+        sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+        if (o->stop_rule == SH_PROJ_STOP_INCREMENT && fabs(dth) <= o->tol &&
+            fabs(dph) <= o->tol) {
+            conv = 1;
+            break;
+        }
+    }
+    r->chart = chart;
+    r->theta = t;
+    r->phi = ph;
+    r->iter = it;
+    r->converged = conv;
+    finish_chart(s, p, chart, t, ph, &sp, r, ev);
+    return SH_OK;
+}
+
+/* ---- radial test -----------------------------------------------------------*/
+static int radial_sign(const sh_shape *s, const sh_proj_index *ix,
+                       const double p[3], sh_eval_ws *ev)
+{
+    int radial = ix ? ix->radial : 0;
+    const double *c = radial ? (const double[3]){0, 0, 0} : s->mass.centroid;
+    double d[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]}, dn = norm(d);
+    if (dn == 0)
+        return -1;
+    double u[3] = {d[0] / dn, d[1] / dn, d[2] / dn};
+    double t = atan2(sqrt(u[0] * u[0] + u[1] * u[1]), u[2]);
+    double ph = atan2(u[1], u[0]);
+    if (ph < 0)
+        ph += 2 * M_PI;
+    int chart = 0;
+    sh_surf_point sp;
+    if (!radial) {
+        /* Gauss-Newton on the components of x - c orthogonal to u */
+        if (sin(t) < POLE_SIN) {
+            double t2, p2;
+            sh_chart_map(0, t, ph, &t2, &p2);
+            chart = 1;
+            t = t2;
+            ph = p2;
+        }
+        for (int it = 0; it < 30; it++) {
+            sh_shape_eval(s, chart, t, ph, 1, &sp, ev);
+            double y[3], a[3], b[3];
+            for (int k = 0; k < 3; k++)
+                y[k] = sp.x[k] - c[k];
+            double yu = dot(y, u), au = dot(sp.xt, u), bu = dot(sp.xp, u);
+            for (int k = 0; k < 3; k++) {
+                y[k] -= yu * u[k];
+                a[k] = sp.xt[k] - au * u[k];
+                b[k] = sp.xp[k] - bu * u[k];
+            }
+            double E = dot(a, a), F = dot(a, b), G = dot(b, b), det = E * G - F * F;
+            double g0 = dot(a, y), g1 = dot(b, y);
+            if (!(det > 0))
+                break;
+            double d0 = -(G * g0 - F * g1) / det, d1 = -(E * g1 - F * g0) / det;
+            t += d0;
+            ph += d1;
+            canon(&t, &ph);
+            if (fabs(d0) + fabs(d1) < 1e-13)
+                break;
+        }
+    }
+    sh_shape_eval(s, chart, t, ph, 0, &sp, ev);
+    double rho = dot((double[3]){sp.x[0] - c[0], sp.x[1] - c[1], sp.x[2] - c[2]}, u);
+    if (fabs(dn - rho) <= 1e-13 * fabs(rho))
+        return 0;
+    return dn < rho ? -1 : 1;
+}
+
+int sh_proj_inside_radial(const sh_shape *s, const sh_proj_index *ix,
+                          const double p[3], sh_proj_ws *w)
+{
+    return radial_sign(s, ix, p, w->ev);
+}
+
+/* ---- global mode ---------------------------------------------------------*/
+/* min over |a| <= ha, |b| <= hb of |w + a u + b v| (convex box QP, exact) */
+static double box_dist(const double w[3], const double u[3], const double v[3],
+                       double ha, double hb)
+{
+    double E = dot(u, u), F = dot(u, v), G = dot(v, v);
+    double gu = dot(w, u), gv = dot(w, v), det = E * G - F * F;
+    double best = INFINITY, y[3];
+    if (det > 1e-12 * E * G) {
+        double a = -(G * gu - F * gv) / det, b = -(E * gv - F * gu) / det;
+        if (fabs(a) <= ha && fabs(b) <= hb) {
+            for (int c = 0; c < 3; c++)
+                y[c] = w[c] + a * u[c] + b * v[c];
+            return norm(y);
+        }
+    }
+    for (int e = 0; e < 4; e++) {
+        double a, b;
+        if (e < 2) {
+            a = e ? ha : -ha;
+            b = G > 0 ? -(gv + a * F) / G : 0;
+            b = fmax(-hb, fmin(hb, b));
+        } else {
+            b = e == 3 ? hb : -hb;
+            a = E > 0 ? -(gu + b * F) / E : 0;
+            a = fmax(-ha, fmin(ha, a));
+        }
+        for (int c = 0; c < 3; c++)
+            y[c] = w[c] + a * u[c] + b * v[c];
+        best = fmin(best, norm(y));
+    }
+    return best;
+}
+
+static int push(sh_proj_ws *w, size_t *n, double t, double p, double ht,
+                double hp, int level)
+{
+    if (*n >= w->cap) {
+        size_t cap = w->cap * 2;
+        void *q = realloc(w->stack, cap * sizeof *w->stack);
+        if (!q)
+            return -1;
+        w->stack = q;
+        w->cap = cap;
+    }
+    w->stack[(*n)++] = (struct gcell){t, p, ht, hp, level};
+    return 0;
+}
+
+static int global_search(const sh_shape *s, const sh_proj_index *ix,
+                         const double p[3], const sh_proj_opts *o,
+                         sh_proj_result *r, sh_proj_ws *w)
+{
+    const double scale = ix->size, eps = 1e-12 * scale;
+    double best = fabs(r->dist);
+    int total_iter = r->iter, certified = 1;
+    size_t n = 0, cells = 0;
+    sh_proj_result tr;
+    sh_surf_point sp;
+    const double ht0 = 0.5 * M_PI / NG, hp0 = M_PI / NG;
+    /* root cells: precomputed rigorous spheres and patches */
+    for (int k = 0; k < NV; k++) {
+        const root_cell *rc = &ix->cells[k];
+        double wv[3] = {rc->x[0] - p[0], rc->x[1] - p[1], rc->x[2] - p[2]};
+        if (norm(wv) - rc->rad >= best - eps)
+            continue;
+        if (box_dist(wv, rc->xt, rc->xp, ht0, hp0) - rc->r2 >= best - eps)
+            continue;
+        double tc = vtheta(k / NG), pc = vphi(k % NG);
+        /* 2 x 2 children */
+        for (int a = 0; a < 2; a++)
+            for (int b = 0; b < 2; b++)
+                if (push(w, &n, tc + (a ? 0.5 : -0.5) * ht0, pc + (b ? 0.5 : -0.5) * hp0,
+                         0.5 * ht0, 0.5 * hp0, 1))
+                    return SH_ENOMEM;
+    }
+    while (n) {
+        struct gcell c = w->stack[--n];
+        if (++cells > GLOBAL_MAX_CELLS) {
+            certified = 0;
+            break;
+        }
+        sh_shape_eval(s, 0, c.t, c.p, 2, &sp, w->ev);
+        double wv[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
+        double r2 = taylor_r2(&sp, c.ht, c.hp, s->N, ix->Mnorm);
+        double lb = box_dist(wv, sp.xt, sp.xp, c.ht, c.hp) - r2;
+        if (lb >= best - eps)
+            continue;
+        if (norm(wv) < best - eps) {
+            newton_local(s, p, 0, c.t, c.p, o, scale, &tr, w->ev);
+            total_iter += tr.iter;
+            if (fabs(tr.dist) < best && tr.converged) {
+                best = fabs(tr.dist);
+                *r = tr;
+            }
+        }
+        if (c.level >= GLOBAL_MAX_LEVEL) {
+            certified = 0;
+            continue;
+        }
+        for (int a = 0; a < 2; a++)
+            for (int b = 0; b < 2; b++)
+                if (push(w, &n, c.t + (a ? 0.5 : -0.5) * c.ht, c.p + (b ? 0.5 : -0.5) * c.hp,
+                         0.5 * c.ht, 0.5 * c.hp, c.level + 1))
+                    return SH_ENOMEM;
+    }
+    r->iter = total_iter;
+    r->converged = r->converged && certified;
+    return SH_OK;
+}
+
+/* ---- public entry points -------------------------------------------------*/
+static int check_args(const sh_shape *s, const double p[3], const sh_proj_opts *o,
+                      sh_proj_ws *w)
+{
+    if (!s || !s->prepared || !o || !w || w->N < s->N)
+        return SH_EUSAGE;
+    if (o->method < 0 || o->method > 2 || !(o->tol > 0) || o->max_iter < 0)
+        return SH_EUSAGE;
+    if (!isfinite(p[0]) || !isfinite(p[1]) || !isfinite(p[2]))
+        return SH_EINVAL;
+    return SH_OK;
+}
+
+static void set_sign(const sh_shape *s, const sh_proj_index *ix,
+                     const double p[3], sh_proj_result *r, sh_eval_ws *ev,
+                     double scale, int *disagree)
+{
+    *disagree = 0;
+    int rs = radial_sign(s, ix, p, ev);
+    if (rs == 0 || fabs(r->dist) <= 1e-9 * scale)
+        return;
+    int ns = r->dist < 0 ? -1 : 1;
+    if (rs != ns) {
+        *disagree = 1;
+        r->dist = rs * fabs(r->dist);
+    }
+}
+
+int sh_project_point_from(const sh_shape *s, const double p[3], int chart,
+                          double theta, double phi, const sh_proj_opts *o,
+                          sh_proj_result *r, sh_proj_ws *w)
+{
+    int rc = check_args(s, p, o, w);
+    if (rc)
+        return rc;
+    double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
+    if (o->method == SH_PROJ_NEWTON)
+        return newton_local(s, p, chart ? 1 : 0, theta, phi, o, scale, r, w->ev);
+    return paper_local(s, p, chart ? 1 : 0, theta, phi, o, r, w->ev);
+}
+
+/* Other basins: the global foot x* lies in some cell k with
+ * |p - x_k| <= d* + h_k (h_k the cell radius), so every vertex whose
+ * |p - x_k| - h_k is below the best distance found and that lies away
+ * (> 3 grid steps) from the starts and feet explored so far starts another
+ * Newton run.  h_k is sampled (heuristic; --global is the rigorous mode). */
+#define MS_MAX 8
+static void multi_start(const sh_shape *s, const sh_proj_index *ix,
+                        const double p[3], const sh_proj_opts *o, double scale,
+                        int v0, sh_proj_result *r, sh_proj_ws *w)
+{
+    double ex[2 * MS_MAX + 2][3];   /* explored directions (chart 0) */
+    int nex = 0, total = r->iter;
+    const double cmin = cos(3.0 * M_PI / NG);
+#define ADD_DIR(t, ph) do { double st_ = sin(t); ex[nex][0] = st_ * cos(ph); \
+        ex[nex][1] = st_ * sin(ph); ex[nex][2] = cos(t); nex++; } while (0)
+    ADD_DIR(vtheta(v0 / NG), vphi(v0 % NG));
+    {
+        double t = r->theta, ph = r->phi;
+        if (r->chart)
+            sh_chart_map(1, r->theta, r->phi, &t, &ph);
+        ADD_DIR(t, ph);
+    }
+    for (int round = 0; round < MS_MAX; round++) {
+        double best = fabs(r->dist), rr = best + ix->hmax;
+        int n = kd_range(ix, p, rr * rr, w->cand), pick = -1;
+        double pd = INFINITY;
+        for (int q = 0; q < n; q++) {
+            int k = w->cand[q];
+            const double *x = ix->v + 3 * k;
+            double d[3] = {x[0] - p[0], x[1] - p[1], x[2] - p[2]}, dn = norm(d);
+            if (dn - ix->hcell[k] >= best * (1 - 1e-12) || dn >= pd)
+                continue;
+            double t = vtheta(k / NG), ph = vphi(k % NG), st = sin(t);
+            double u[3] = {st * cos(ph), st * sin(ph), cos(t)};
+            int near = 0;
+            for (int e = 0; e < nex && !near; e++)
+                near = dot(u, ex[e]) >= cmin;
+            if (near)
+                continue;
+            pick = k;
+            pd = dn;
+        }
+        if (pick < 0)
+            break;
+        sh_proj_result tr;
+        double t = vtheta(pick / NG), ph = vphi(pick % NG);
+        newton_local(s, p, 0, t, ph, o, scale, &tr, w->ev);
+        total += tr.iter;
+        ADD_DIR(t, ph);
+        {
+            double t2 = tr.theta, p2 = tr.phi;
+            if (tr.chart)
+                sh_chart_map(1, tr.theta, tr.phi, &t2, &p2);
+            ADD_DIR(t2, p2);
+        }
+        if (tr.converged && fabs(tr.dist) < best)
+            *r = tr;
+    }
+#undef ADD_DIR
+    r->iter = total;
+}
+
+static int scan_nearest(const sh_shape *s, const sh_proj_index *ix,
+                        const double p[3], sh_eval_ws *ev)
+{
+    int best = -1;
+    double bd = INFINITY;
+    if (ix) {
+        for (int k = 0; k < NV; k++) {
+            const double *q = ix->v + 3 * k;
+            double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
+            double d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 < bd) {
+                bd = d2;
+                best = k;
+            }
+        }
+        return best;
+    }
+    /* no index: evaluate the grid on the fly (as the paper does) */
+    double th[8], ph[8];
+    sh_surf_point sp[8];
+    for (int i = 0; i < NV;) {
+        int cnt = 0;
+        for (; cnt < 8 && i + cnt < NV; cnt++) {
+            th[cnt] = vtheta((i + cnt) / NG);
+            ph[cnt] = vphi((i + cnt) % NG);
+        }
+        sh_shape_eval_batch(s, 0, cnt, th, ph, 0, sp, ev);
+        for (int l = 0; l < cnt; l++) {
+            double dx = sp[l].x[0] - p[0], dy = sp[l].x[1] - p[1], dz = sp[l].x[2] - p[2];
+            double d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 < bd) {
+                bd = d2;
+                best = i + l;
+            }
+        }
+        i += cnt;
+    }
+    return best;
+}
+
+int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
+                     const double p[3], const sh_proj_opts *o,
+                     sh_proj_result *r, sh_proj_ws *w)
+{
+    int rc = check_args(s, p, o, w);
+    if (rc)
+        return rc;
+    if (!ix && (o->start != SH_PROJ_START_SCAN || o->global))
+        return SH_EUSAGE;
+    if (ix && ix->N != s->N)
+        return SH_EUSAGE;
+    double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
+    int v = o->start == SH_PROJ_START_SCAN ? scan_nearest(s, ix, p, w->ev)
+                                           : sh_proj_nearest_vertex(ix, p, NULL);
+    double t0 = vtheta(v / NG), p0 = vphi(v % NG);
+    if (o->method == SH_PROJ_NEWTON) {
+        newton_local(s, p, 0, t0, p0, o, scale, r, w->ev);
+        if (ix && o->multi_start)
+            multi_start(s, ix, p, o, scale, v, r, w);
+    } else {
+        paper_local(s, p, 0, t0, p0, o, r, w->ev);
+    }
+    int disagree = 0;
+    if (o->sign_check || o->global)
+        set_sign(s, ix, p, r, w->ev, scale, &disagree);
+    if (o->global || (disagree && ix && o->method == SH_PROJ_NEWTON)) {
+        /* a sign disagreement proves the local foot is not the global one
+         * (the segment p-foot of the global foot never crosses the surface) */
+        rc = global_search(s, ix, p, o, r, w);
+        if (rc)
+            return rc;
+    }
+    return SH_OK;
+}
+
+int sh_project_points(const sh_shape *s, const sh_proj_index *ix, size_t n,
+                      const double *p, const sh_proj_opts *o,
+                      sh_proj_result *r, int nthreads, sh_status *st)
+{
+    if (!s || !s->prepared || !o || (!p && n) || (!r && n))
+        return sh_status_set(st, SH_EUSAGE, "bad arguments to sh_project_points");
+    if (nthreads <= 0)
+        nthreads = 0;
+    size_t bad = (size_t)-1;
+    int badrc = SH_OK, oom = 0;
+#pragma omp parallel num_threads(nthreads > 0 ? nthreads : omp_get_max_threads()) if (n > 64)
+    {
+        sh_proj_ws *w = sh_proj_ws_alloc(s->N);
+        size_t mybad = (size_t)-1;
+        int myrc = SH_OK;
+        if (!w) {
+#pragma omp atomic write
+            oom = 1;
+        }
+#pragma omp for schedule(static)
+        for (size_t i = 0; i < n; i++) {
+            if (!w)
+                continue;
+            int rc = sh_project_point(s, ix, p + 3 * i, o, r + i, w);
+            if (rc && i < mybad) {
+                mybad = i;
+                myrc = rc;
+            }
+        }
+#pragma omp critical
+        {
+            if (mybad < bad) {
+                bad = mybad;
+                badrc = myrc;
+            }
+        }
+        sh_proj_ws_free(w);
+    }
+    if (oom)
+        return sh_status_set(st, SH_ENOMEM, "out of memory for projection workspaces");
+    if (bad != (size_t)-1)
+        return sh_status_set(st, badrc, "point %zu (%g %g %g): %s", bad,
+                             p[3 * bad], p[3 * bad + 1], p[3 * bad + 2],
+                             badrc == SH_EINVAL ? "not finite" : "bad options");
+    return SH_OK;
+}
