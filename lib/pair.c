@@ -1,0 +1,1625 @@
+/* Contacts between posed SH-bodies (paper Sec. 4.2): per-shape data, external
+ * boxes, 4-parameter Newton on the common-normal equations, multi-region
+ * seeding, global closest points and the paper's alternating projections.
+ * See shdda/pair.h and docs/CONTACT-PAIRS.md. */
+#define _GNU_SOURCE
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "pair_internal.h"
+
+/* ---- small solvers ------------------------------------------------------*/
+int sh_pair_chol_solve(int n, const double *H, double lam, const double *g,
+                       double *x)
+{
+    double L[16];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j <= i; j++) {
+            double s = H[i * n + j] + (i == j ? lam : 0.0);
+            for (int k = 0; k < j; k++)
+                s -= L[i * 4 + k] * L[j * 4 + k];
+            if (i == j) {
+                if (!(s > 0))
+                    return 0;
+                L[i * 4 + i] = sqrt(s);
+            } else
+                L[i * 4 + j] = s / L[j * 4 + j];
+        }
+    double y[4];
+    for (int i = 0; i < n; i++) {
+        double s = -g[i];
+        for (int k = 0; k < i; k++)
+            s -= L[i * 4 + k] * y[k];
+        y[i] = s / L[i * 4 + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = y[i];
+        for (int k = i + 1; k < n; k++)
+            s -= L[k * 4 + i] * x[k];
+        x[i] = s / L[i * 4 + i];
+    }
+    return 1;
+}
+
+int sh_pair_lu_solve(int n, const double *H, const double *g, double *x)
+{
+    double A[5][6];
+    double scale = 0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) {
+            A[i][j] = H[i * n + j];
+            scale = fmax(scale, fabs(A[i][j]));
+        }
+        A[i][n] = -g[i];
+    }
+    if (!(scale > 0))
+        return 0;
+    for (int c = 0; c < n; c++) {
+        int piv = c;
+        for (int r = c + 1; r < n; r++)
+            if (fabs(A[r][c]) > fabs(A[piv][c]))
+                piv = r;
+        if (!(fabs(A[piv][c]) > 1e-14 * scale))
+            return 0;
+        if (piv != c)
+            for (int k = 0; k <= n; k++) {
+                double t = A[c][k];
+                A[c][k] = A[piv][k];
+                A[piv][k] = t;
+            }
+        for (int r = c + 1; r < n; r++) {
+            double f = A[r][c] / A[c][c];
+            for (int k = c; k <= n; k++)
+                A[r][k] -= f * A[c][k];
+        }
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = A[i][n];
+        for (int k = i + 1; k < n; k++)
+            s -= A[i][k] * x[k];
+        x[i] = s / A[i][i];
+    }
+    return 1;
+}
+
+/* ---- evaluation ---------------------------------------------------------*/
+void sh_pair_eval_world(const sh_pair_body *b, int chart, double t, double p,
+                        int order, wpt *o, sh_eval_ws *ew)
+{
+    sh_surf_point sp;
+    sh_shape_eval(b->shape, chart, t, p, order, &sp, ew);
+    double s = b->pose.scale;
+    const double *R = b->R;
+    body_to_world(b, sp.x, o->x);
+#define TR(dst, src) do { double r_[3]; matvec(R, src, r_); \
+        dst[0] = s * r_[0]; dst[1] = s * r_[1]; dst[2] = s * r_[2]; } while (0)
+    TR(o->xt, sp.xt);
+    TR(o->xp, sp.xp);
+    if (order >= 2) {
+        TR(o->xtt, sp.xtt);
+        TR(o->xtp, sp.xtp);
+        TR(o->xpp, sp.xpp);
+    }
+#undef TR
+    double c[3];
+    v3cross(o->xt, o->xp, c);
+    double l = v3norm(c);
+    if (l > 0) {
+        o->n[0] = c[0] / l;
+        o->n[1] = c[1] / l;
+        o->n[2] = c[2] / l;
+    } else
+        o->n[0] = o->n[1] = o->n[2] = 0;
+}
+
+void sh_pair_param_norm(int *chart, double *t, double *p)
+{
+    double tt = *t, pp = *p;
+    if (!isfinite(tt) || !isfinite(pp)) {
+        tt = M_PI / 2;
+        pp = 0;
+    }
+    tt = fmod(tt, 2.0 * M_PI);
+    if (tt < 0)
+        tt += 2.0 * M_PI;
+    if (tt > M_PI) {
+        tt = 2.0 * M_PI - tt;
+        pp += M_PI;
+    }
+    pp = fmod(pp, 2.0 * M_PI);
+    if (pp < 0)
+        pp += 2.0 * M_PI;
+    if (sin(tt) < 0.5) {
+        double t2, p2;
+        sh_chart_map(*chart, tt, pp, &t2, &p2);
+        *chart ^= 1;
+        tt = t2;
+        pp = p2;
+    }
+    *t = tt;
+    *p = pp;
+}
+
+/* ---- per-shape data -----------------------------------------------------*/
+static int cell_of(const sh_pair_shape *ps, const double x[3], int ijk[3])
+{
+    for (int k = 0; k < 3; k++) {
+        int c = (int)floor((x[k] - ps->lo[k]) * ps->inv_h);
+        if (c < 0) c = 0;
+        if (c >= ps->dim[k]) c = ps->dim[k] - 1;
+        ijk[k] = c;
+    }
+    return (ijk[2] * ps->dim[1] + ijk[1]) * ps->dim[0] + ijk[0];
+}
+
+sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
+{
+    if (!s || !s->prepared) {
+        sh_status_set(st, SH_EUSAGE, "shape is not prepared");
+        return NULL;
+    }
+    sh_pair_shape *ps = calloc(1, sizeof *ps);
+    sh_eval_ws *ew = sh_eval_ws_alloc(s->N);
+    double *th = malloc(2 * PNV * sizeof(double));
+    sh_surf_point *sp = malloc(PNV * sizeof *sp);
+    if (!ps || !ew || !th || !sp)
+        goto nomem;
+    ps->N = s->N;
+    memcpy(ps->c, s->mass.centroid, sizeof ps->c);
+    ps->xv = malloc(3 * PNV * sizeof(double));
+    ps->nv = malloc(3 * PNV * sizeof(double));
+    ps->citem = malloc(PNV * sizeof(int));
+    ps->qf = malloc(9 * PNV * sizeof(double));
+    if (!ps->xv || !ps->nv || !ps->citem || !ps->qf)
+        goto nomem;
+    double *ph = th + PNV;
+    for (int v = 0; v < PNV; v++)
+        vertex_param(v, &th[v], &ph[v]);
+    sh_shape_eval_batch(s, 0, PNV, th, ph, 2, sp, ew);
+    double rv = 0;
+    for (int v = 0; v < PNV; v++) {
+        memcpy(ps->xv + 3 * v, sp[v].x, 3 * sizeof(double));
+        sh_surf_normal(&sp[v], ps->nv + 3 * v);
+        double E, F, Gm, L, M, Nn, *q = ps->qf + 9 * v;
+        sh_surf_fundamental(&sp[v], &E, &F, &Gm, &L, &M, &Nn);
+        double det = E * Gm - F * F;
+        int i = v / PG;
+        if (i < 3 || i > PG - 4 || !(det > 0)) { /* near the poles: plane only */
+            memset(q, 0, 9 * sizeof(double));
+        } else {
+            for (int k = 0; k < 3; k++) {
+                q[k] = (Gm * sp[v].xt[k] - F * sp[v].xp[k]) / det;
+                q[3 + k] = (E * sp[v].xp[k] - F * sp[v].xt[k]) / det;
+            }
+            q[6] = L;
+            q[7] = 2 * M;
+            q[8] = Nn;
+        }
+        rv = fmax(rv, v3dist(sp[v].x, ps->c));
+    }
+    /* covering radius: cell centres (the farthest points from the four
+     * corners of a grid cell) and the two poles */
+    double cov = 0;
+    {
+        int nq = (PG - 1) * PG;
+        for (int q = 0; q < nq; q++) {
+            th[q] = (q / PG + 1) * PDT;
+            ph[q] = (q % PG + 0.5) * PDP;
+        }
+        sh_shape_eval_batch(s, 0, nq, th, ph, 0, sp, ew);
+        for (int q = 0; q < nq; q++) {
+            int i = q / PG, j = q % PG;
+            int cs[4] = {i * PG + j, i * PG + (j + 1) % PG, (i + 1) * PG + j,
+                         (i + 1) * PG + (j + 1) % PG};
+            double dm = INFINITY;
+            for (int k = 0; k < 4; k++)
+                dm = fmin(dm, v3dist(sp[q].x, ps->xv + 3 * cs[k]));
+            cov = fmax(cov, dm);
+            rv = fmax(rv, v3dist(sp[q].x, ps->c));
+        }
+        for (int pole = 0; pole < 2; pole++) {
+            sh_surf_point pp;
+            sh_shape_eval(s, 0, pole ? M_PI : 0.0, 0.0, 0, &pp, ew);
+            int row = pole ? PG - 1 : 0;
+            double dm = INFINITY;
+            for (int j = 0; j < PG; j++)
+                dm = fmin(dm, v3dist(pp.x, ps->xv + 3 * (row * PG + j)));
+            cov = fmax(cov, dm);
+        }
+    }
+    /* 1.3: safety for the sampled maximum (the true farthest point of a
+     * curved cell is within a few percent of its centre's distance) */
+    ps->cover = 1.3 * cov;
+    ps->rmax = rv + ps->cover;
+    /* coarse subset covering radius: every fine vertex to the nearest of the
+     * coarse vertices around it, plus the fine covering radius */
+    double covc = 0;
+    for (int v = 0; v < PNV; v++) {
+        int i = v / PG, j = v % PG;
+        int k0 = (i - 2) / 4;
+        if (i < 2) k0 = -1;
+        double dm = INFINITY;
+        for (int kk = k0; kk <= k0 + 1; kk++) {
+            if (kk < 0 || kk >= CGT) continue;
+            int ci = 2 + 4 * kk;
+            for (int l = -1; l <= 1; l++) {
+                int cj = (j / 4 + l) * 4;
+                if (cj < 0) cj = 64;
+                if (cj > 64) cj = 0;
+                dm = fmin(dm, v3dist(ps->xv + 3 * v, ps->xv + 3 * (ci * PG + cj)));
+            }
+        }
+        if (i < 2 || i > 62) { /* pole caps: across the pole too */
+            int ci = i < 2 ? 2 : 62;
+            for (int cj = 0; cj <= 64; cj += 4)
+                dm = fmin(dm, v3dist(ps->xv + 3 * v, ps->xv + 3 * (ci * PG + cj)));
+        }
+        covc = fmax(covc, dm);
+    }
+    ps->cover_c = covc + ps->cover;
+    /* vertex blocks */
+    ps->bx = malloc(3 * PNV * sizeof(double));
+    ps->bid = malloc(PNV * sizeof(int));
+    if (!ps->bx || !ps->bid)
+        goto nomem;
+    ps->by = ps->bx + PNV;
+    ps->bz = ps->bx + 2 * PNV;
+    {
+        int q = 0;
+        for (int bi = 0; bi < 16; bi++)
+            for (int bj = 0; bj < 16; bj++) {
+                int bk = bi * 16 + bj, i1 = bi == 15 ? PG : 4 * bi + 4, j1 = bj == 15 ? PG : 4 * bj + 4;
+                ps->bstart[bk] = q;
+                double cm[3] = {0, 0, 0};
+                for (int i = 4 * bi; i < i1; i++)
+                    for (int j = 4 * bj; j < j1; j++) {
+                        int v = i * PG + j;
+                        const double *x = ps->xv + 3 * v;
+                        ps->bid[q] = v;
+                        ps->bx[q] = x[0];
+                        ps->by[q] = x[1];
+                        ps->bz[q] = x[2];
+                        for (int k = 0; k < 3; k++)
+                            cm[k] += x[k];
+                        q++;
+                    }
+                int nq = q - ps->bstart[bk];
+                double r = 0;
+                for (int k = 0; k < 3; k++)
+                    cm[k] /= nq;
+                for (int t = ps->bstart[bk]; t < q; t++)
+                    r = fmax(r, v3dist(cm, ps->xv + 3 * ps->bid[t]));
+                memcpy(ps->bsph + 4 * bk, cm, sizeof cm);
+                ps->bsph[4 * bk + 3] = r * (1 + 1e-12);
+            }
+        ps->bstart[NBLK] = q;
+        for (int sb = 0; sb < 16; sb++) {
+            int si = sb / 4, sj = sb % 4, nq = 0;
+            double cm[3] = {0, 0, 0}, r = 0;
+            for (int pass = 0; pass < 2; pass++)
+                for (int bi = 4 * si; bi < 4 * si + 4; bi++)
+                    for (int bj = 4 * sj; bj < 4 * sj + 4; bj++) {
+                        int bk = bi * 16 + bj;
+                        for (int t = ps->bstart[bk]; t < ps->bstart[bk + 1]; t++) {
+                            const double *x = ps->xv + 3 * ps->bid[t];
+                            if (pass == 0) {
+                                for (int k = 0; k < 3; k++)
+                                    cm[k] += x[k];
+                                nq++;
+                            } else
+                                r = fmax(r, v3dist(cm, x));
+                        }
+                        if (pass == 0 && bi == 4 * si + 3 && bj == 4 * sj + 3)
+                            for (int k = 0; k < 3; k++)
+                                cm[k] /= nq;
+                    }
+            memcpy(ps->ssph + 4 * sb, cm, sizeof cm);
+            ps->ssph[4 * sb + 3] = r * (1 + 1e-12);
+        }
+    }
+    /* spatial index */
+    double hi[3];
+    for (int k = 0; k < 3; k++) {
+        ps->lo[k] = INFINITY;
+        hi[k] = -INFINITY;
+    }
+    for (int v = 0; v < PNV; v++)
+        for (int k = 0; k < 3; k++) {
+            ps->lo[k] = fmin(ps->lo[k], ps->xv[3 * v + k]);
+            hi[k] = fmax(hi[k], ps->xv[3 * v + k]);
+        }
+    ps->h = fmax(1.5 * ps->cover, 1e-3 * ps->rmax);
+    ps->inv_h = 1.0 / ps->h;
+    size_t ncell = 1;
+    for (int k = 0; k < 3; k++) {
+        ps->dim[k] = (int)floor((hi[k] - ps->lo[k]) * ps->inv_h) + 1;
+        if (ps->dim[k] > 256) ps->dim[k] = 256;
+        ncell *= ps->dim[k];
+    }
+    ps->cstart = calloc(ncell + 1, sizeof(int));
+    if (!ps->cstart)
+        goto nomem;
+    int *cellof = (int *)sp; /* reuse scratch */
+    for (int v = 0; v < PNV; v++) {
+        int ijk[3];
+        cellof[v] = cell_of(ps, ps->xv + 3 * v, ijk);
+        ps->cstart[cellof[v] + 1]++;
+    }
+    for (size_t c = 0; c < ncell; c++)
+        ps->cstart[c + 1] += ps->cstart[c];
+    int *fill = malloc(ncell * sizeof(int));
+    if (!fill)
+        goto nomem;
+    memcpy(fill, ps->cstart, ncell * sizeof(int));
+    for (int v = 0; v < PNV; v++)
+        ps->citem[fill[cellof[v]]++] = v;
+    free(fill);
+    /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
+    for (int f = 0; f < 6; f++) {
+        int a = f / 2, b = (a + 1) % 3, cc = (a + 2) % 3;
+        double sg = (f % 2) ? -1.0 : 1.0;
+        for (int i = 0; i <= SUPK; i++)
+            for (int k = 0; k <= SUPK; k++) {
+                double d[3];
+                d[a] = sg;
+                d[b] = -1.0 + 2.0 * i / SUPK;
+                d[cc] = -1.0 + 2.0 * k / SUPK;
+                double m = -INFINITY;
+                for (int v = 0; v < PNV; v++) {
+                    const double *x = ps->xv + 3 * v;
+                    double e = d[0] * (x[0] - ps->c[0]) + d[1] * (x[1] - ps->c[1]) +
+                               d[2] * (x[2] - ps->c[2]);
+                    if (e > m) m = e;
+                }
+                ps->sup[(f * (SUPK + 1) + i) * (SUPK + 1) + k] = m + ps->cover * v3norm(d);
+            }
+    }
+    free(th);
+    free(sp);
+    sh_eval_ws_free(ew);
+    return ps;
+nomem:
+    free(th);
+    free(sp);
+    sh_eval_ws_free(ew);
+    sh_pair_shape_free(ps);
+    sh_status_set(st, SH_ENOMEM, "out of memory for contact data of degree %d", s->N);
+    return NULL;
+}
+
+void sh_pair_shape_free(sh_pair_shape *ps)
+{
+    if (!ps)
+        return;
+    free(ps->xv);
+    free(ps->nv);
+    free(ps->qf);
+    free(ps->cstart);
+    free(ps->citem);
+    free(ps->bx);
+    free(ps->bid);
+    free(ps);
+}
+
+double sh_pair_shape_cover(const sh_pair_shape *ps) { return ps->cover; }
+
+/* Sublinearity of the support function: for d = sum lam_i p_i, lam >= 0,
+ * h(d) <= sum lam_i h(p_i); the p_i are the cube-map grid points. */
+double sh_pair_support(const sh_pair_shape *ps, const double d[3])
+{
+    int a = 0;
+    if (fabs(d[1]) > fabs(d[a])) a = 1;
+    if (fabs(d[2]) > fabs(d[a])) a = 2;
+    double da = fabs(d[a]);
+    if (!(da > 0))
+        return 0;
+    int f = 2 * a + (d[a] < 0);
+    int b = (a + 1) % 3, c = (a + 2) % 3;
+    double fu = (d[b] / da + 1.0) * 0.5 * SUPK, fv = (d[c] / da + 1.0) * 0.5 * SUPK;
+    int i = (int)floor(fu), k = (int)floor(fv);
+    if (i < 0) i = 0;
+    if (i > SUPK - 1) i = SUPK - 1;
+    if (k < 0) k = 0;
+    if (k > SUPK - 1) k = SUPK - 1;
+    double al = fu - i, be = fv - k;
+    const double *S = ps->sup + (size_t)f * (SUPK + 1) * (SUPK + 1);
+#define SV(ii, kk) S[(ii) * (SUPK + 1) + (kk)]
+    double h;
+    if (al + be <= 1.0)
+        h = (1 - al - be) * SV(i, k) + al * SV(i + 1, k) + be * SV(i, k + 1);
+    else
+        h = (al + be - 1) * SV(i + 1, k + 1) + (1 - be) * SV(i + 1, k) + (1 - al) * SV(i, k + 1);
+#undef SV
+    return da * h;
+}
+
+/* ---- bodies, broad phase -----------------------------------------------*/
+int sh_pair_body_set(sh_pair_body *b, const sh_shape *s,
+                     const sh_pair_shape *ps, const sh_pose *p, sh_status *st)
+{
+    if (!b || !s || !ps || !p)
+        return sh_status_set(st, SH_EUSAGE, "missing body, shape or pose");
+    for (int k = 0; k < 3; k++)
+        if (!isfinite(p->pos[k]))
+            return sh_status_set(st, SH_EINVAL, "pose position %c is not finite (%g)", "xyz"[k], p->pos[k]);
+    double qn = 0;
+    for (int k = 0; k < 4; k++) {
+        if (!isfinite(p->q[k]))
+            return sh_status_set(st, SH_EINVAL, "pose quaternion component %d is not finite (%g)", k, p->q[k]);
+        qn += p->q[k] * p->q[k];
+    }
+    if (!(qn > 0))
+        return sh_status_set(st, SH_EINVAL, "pose quaternion is zero");
+    if (!(p->scale > 0) || !isfinite(p->scale))
+        return sh_status_set(st, SH_EINVAL, "pose scale %g is not positive", p->scale);
+    b->shape = s;
+    b->ps = ps;
+    b->pose = *p;
+    sh_quat_to_mat(p->q, b->R);
+    b->radius = p->scale * ps->rmax;
+    for (int k = 0; k < 3; k++) {
+        const double *row = b->R + 3 * k;
+        double m[3] = {-row[0], -row[1], -row[2]};
+        b->box[2 * k] = p->pos[k] - p->scale * sh_pair_support(ps, m);
+        b->box[2 * k + 1] = p->pos[k] + p->scale * sh_pair_support(ps, row);
+    }
+    return SH_OK;
+}
+
+int sh_pair_eob(const sh_pair_body *A, const sh_pair_body *B, double grow,
+                double eob[6])
+{
+    double e[6];
+    for (int k = 0; k < 3; k++) {
+        e[2 * k] = fmax(A->box[2 * k], B->box[2 * k]) - grow;
+        e[2 * k + 1] = fmin(A->box[2 * k + 1], B->box[2 * k + 1]) + grow;
+        if (!(e[2 * k + 1] > e[2 * k]))
+            return 0;
+    }
+    if (eob)
+        memcpy(eob, e, sizeof e);
+    return 1;
+}
+
+void sh_pair_opts_default(sh_pair_opts *o, double size)
+{
+    memset(o, 0, sizeof *o);
+    o->d_contact = 0.01 * size;
+    o->d_overlap = 1e-9 * size;
+    o->max_pen = 0.05 * size;
+    o->tol = 1e-9;
+    o->max_iter = 40;
+    o->method = SH_PAIR_NEWTON;
+    o->both_sides = 0;
+}
+
+/* ---- workspace ----------------------------------------------------------*/
+sh_pair_ws *sh_pair_ws_alloc(int N)
+{
+    sh_pair_ws *w = calloc(1, sizeof *w);
+    if (!w)
+        return NULL;
+    w->N = N;
+    w->ew = sh_eval_ws_alloc(N);
+    w->pw = sh_proj_ws_alloc(N);
+    if (!w->ew || !w->pw) {
+        sh_pair_ws_free(w);
+        return NULL;
+    }
+    return w;
+}
+
+void sh_pair_ws_free(sh_pair_ws *w)
+{
+    if (!w)
+        return;
+    sh_eval_ws_free(w->ew);
+    sh_proj_ws_free(w->pw);
+    free(w);
+}
+
+static unsigned next_gen(sh_pair_ws *w)
+{
+    if (++w->gen == 0) {
+        memset(w->stamp, 0, sizeof w->stamp);
+        w->gen = 1;
+    }
+    return w->gen;
+}
+
+/* ---- 4-parameter Newton -------------------------------------------------*/
+typedef struct nstate {
+    int ca, cb;
+    double u[4];        /* tA, pA, tB, pB */
+    wpt A, B;
+    double r[3], f, g[4], H[16];
+} nstate;
+
+static void nstate_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
+                        sh_eval_ws *ew)
+{
+    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 2, &s->A, ew);
+    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 2, &s->B, ew);
+    for (int k = 0; k < 3; k++)
+        s->r[k] = s->A.x[k] - s->B.x[k];
+    s->f = 0.5 * v3dot(s->r, s->r);
+    const double *JA[2] = {s->A.xt, s->A.xp}, *JB[2] = {s->B.xt, s->B.xp};
+    s->g[0] = v3dot(JA[0], s->r);
+    s->g[1] = v3dot(JA[1], s->r);
+    s->g[2] = -v3dot(JB[0], s->r);
+    s->g[3] = -v3dot(JB[1], s->r);
+    double *H = s->H;
+    H[0] = v3dot(JA[0], JA[0]) + v3dot(s->r, s->A.xtt);
+    H[1] = v3dot(JA[0], JA[1]) + v3dot(s->r, s->A.xtp);
+    H[5] = v3dot(JA[1], JA[1]) + v3dot(s->r, s->A.xpp);
+    H[10] = v3dot(JB[0], JB[0]) - v3dot(s->r, s->B.xtt);
+    H[11] = v3dot(JB[0], JB[1]) - v3dot(s->r, s->B.xtp);
+    H[15] = v3dot(JB[1], JB[1]) - v3dot(s->r, s->B.xpp);
+    H[2] = -v3dot(JA[0], JB[0]);
+    H[3] = -v3dot(JA[0], JB[1]);
+    H[6] = -v3dot(JA[1], JB[0]);
+    H[7] = -v3dot(JA[1], JB[1]);
+    H[4] = H[1];
+    H[14] = H[11];
+    H[8] = H[2];
+    H[12] = H[3];
+    H[9] = H[6];
+    H[13] = H[7];
+}
+
+static double gnorm2(const nstate *s)
+{
+    return s->g[0] * s->g[0] + s->g[1] * s->g[1] + s->g[2] * s->g[2] + s->g[3] * s->g[3];
+}
+
+/* mode 0: minimise f (separated); mode 1: solve grad f = 0 (penetrating).
+ * Returns iterations; *conv set. */
+static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
+                   nstate *s, const sh_pair_opts *o, int *conv, sh_eval_ws *ew)
+{
+    sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
+    sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
+    nstate_eval(A, B, s, ew);
+    double delta = 0.5; /* trust radius, rad (max norm) */
+    int it;
+    *conv = 0;
+    for (it = 1; it <= o->max_iter; it++) {
+        double d[4];
+        int ok = 0;
+        if (mode == 0) {
+            double tr = fabs(s->H[0]) + fabs(s->H[5]) + fabs(s->H[10]) + fabs(s->H[15]);
+            double lam = 0;
+            for (int k = 0; k < 30 && !ok; k++) {
+                ok = sh_pair_chol_solve(4, s->H, lam, s->g, d);
+                lam = lam ? lam * 10 : 1e-10 * tr;
+            }
+        } else {
+            ok = sh_pair_lu_solve(4, s->H, s->g, d);
+        }
+        if (!ok) {
+            double tr = fabs(s->H[0]) + fabs(s->H[5]) + fabs(s->H[10]) + fabs(s->H[15]) + 1e-300;
+            for (int k = 0; k < 4; k++)
+                d[k] = -s->g[k] * 4.0 / tr;
+        }
+        double sn = 0;
+        for (int k = 0; k < 4; k++)
+            sn = fmax(sn, fabs(d[k]));
+        if (!isfinite(sn))
+            break;
+        if (sn > delta) {
+            for (int k = 0; k < 4; k++)
+                d[k] *= delta / sn;
+            sn = delta;
+        }
+        nstate t = *s;
+        for (int k = 0; k < 4; k++)
+            t.u[k] += d[k];
+        sh_pair_param_norm(&t.ca, &t.u[0], &t.u[1]);
+        sh_pair_param_norm(&t.cb, &t.u[2], &t.u[3]);
+        nstate_eval(A, B, &t, ew);
+        int accept;
+        if (mode == 0) {
+            double gd = 0;
+            for (int k = 0; k < 4; k++)
+                gd += s->g[k] * d[k];
+            accept = t.f <= s->f + 1e-4 * fmin(gd, 0.0) || (sn <= o->tol && t.f <= s->f * (1 + 1e-12));
+        } else {
+            accept = gnorm2(&t) < gnorm2(s) || (sn <= o->tol && gnorm2(&t) <= 4 * gnorm2(s));
+        }
+        if (accept) {
+            *s = t;
+            if (sn <= o->tol) {
+                *conv = 1;
+                break;
+            }
+            delta = fmin(1.0, fmax(delta, 4 * sn));
+        } else {
+            delta = 0.25 * sn;
+            if (delta < 1e-3 * o->tol) {
+                /* no progress possible: converged if already stationary */
+                *conv = sn <= o->tol;
+                break;
+            }
+        }
+    }
+    if (it > o->max_iter)
+        it = o->max_iter;
+    return it;
+}
+
+/* Signed common-normal system, unknowns (tA, pA, tB, pB, s):
+ *   F0..2 = X_B - X_A - s n_A = 0,  F3 = n_A . B_t = 0,  F4 = n_A . B_p = 0.
+ * Its solutions are the contacts with signed gap s, isolated through
+ * touching and penetration (an intersection point a = b is no solution
+ * unless the surfaces are tangent there).  Newton with |F|^2 backtracking. */
+static double c5_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *st, double sgap,
+                      double F[5], double Jm[25], sh_eval_ws *ew)
+{
+    sh_pair_eval_world(A, st->ca, st->u[0], st->u[1], 2, &st->A, ew);
+    sh_pair_eval_world(B, st->cb, st->u[2], st->u[3], 2, &st->B, ew);
+    const wpt *a = &st->A, *b = &st->B;
+    const double *n = a->n;
+    double m[3], mt[3], mp[3], c1[3], c2[3];
+    v3cross(a->xt, a->xp, m);
+    double ml = v3norm(m);
+    v3cross(a->xtt, a->xp, c1);
+    v3cross(a->xt, a->xtp, c2);
+    for (int k = 0; k < 3; k++) mt[k] = c1[k] + c2[k];
+    v3cross(a->xtp, a->xp, c1);
+    v3cross(a->xt, a->xpp, c2);
+    for (int k = 0; k < 3; k++) mp[k] = c1[k] + c2[k];
+    double nt[3], np[3], dt = v3dot(n, mt), dp = v3dot(n, mp);
+    for (int k = 0; k < 3; k++) {
+        nt[k] = (mt[k] - n[k] * dt) / ml;
+        np[k] = (mp[k] - n[k] * dp) / ml;
+    }
+    double f2 = 0;
+    for (int k = 0; k < 3; k++) {
+        F[k] = b->x[k] - a->x[k] - sgap * n[k];
+        f2 += F[k] * F[k];
+    }
+    F[3] = v3dot(n, b->xt);
+    F[4] = v3dot(n, b->xp);
+    f2 += F[3] * F[3] + F[4] * F[4];
+    if (Jm) {
+        for (int k = 0; k < 3; k++) {
+            Jm[k * 5 + 0] = -a->xt[k] - sgap * nt[k];
+            Jm[k * 5 + 1] = -a->xp[k] - sgap * np[k];
+            Jm[k * 5 + 2] = b->xt[k];
+            Jm[k * 5 + 3] = b->xp[k];
+            Jm[k * 5 + 4] = -n[k];
+        }
+        Jm[15] = v3dot(nt, b->xt);
+        Jm[16] = v3dot(np, b->xt);
+        Jm[17] = v3dot(n, b->xtt);
+        Jm[18] = v3dot(n, b->xtp);
+        Jm[19] = 0;
+        Jm[20] = v3dot(nt, b->xp);
+        Jm[21] = v3dot(np, b->xp);
+        Jm[22] = v3dot(n, b->xtp);
+        Jm[23] = v3dot(n, b->xpp);
+        Jm[24] = 0;
+    }
+    return f2;
+}
+
+static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
+                   const sh_pair_opts *o, int *conv, sh_eval_ws *ew)
+{
+    sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
+    sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
+    double F[5], Jm[25];
+    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 1, &s->A, ew);
+    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 1, &s->B, ew);
+    double d0[3] = {s->B.x[0] - s->A.x[0], s->B.x[1] - s->A.x[1], s->B.x[2] - s->A.x[2]};
+    double sg = v3dot(d0, s->A.n);
+    double f2 = c5_eval(A, B, s, sg, F, Jm, ew);
+    double size = fmax(A->radius, B->radius), delta = 0.5;
+    int it;
+    *conv = 0;
+    for (it = 1; it <= o->max_iter; it++) {
+        double d[5];
+        if (!sh_pair_lu_solve(5, Jm, F, d))
+            break;
+        double sn = 0;
+        for (int k = 0; k < 4; k++)
+            sn = fmax(sn, fabs(d[k]));
+        sn = fmax(sn, fabs(d[4]) / size);
+        if (!isfinite(sn))
+            break;
+        if (sn > delta) {
+            for (int k = 0; k < 5; k++)
+                d[k] *= delta / sn;
+            sn = delta;
+        }
+        nstate t = *s;
+        for (int k = 0; k < 4; k++)
+            t.u[k] += d[k];
+        double tsg = sg + d[4];
+        sh_pair_param_norm(&t.ca, &t.u[0], &t.u[1]);
+        sh_pair_param_norm(&t.cb, &t.u[2], &t.u[3]);
+        double tF[5], tJ[25];
+        double tf2 = c5_eval(A, B, &t, tsg, tF, tJ, ew);
+        if (tf2 < f2 || (sn <= o->tol && tf2 <= 4 * f2 + 1e-30 * size * size)) {
+            *s = t;
+            sg = tsg;
+            f2 = tf2;
+            memcpy(F, tF, sizeof F);
+            memcpy(Jm, tJ, sizeof Jm);
+            if (sn <= o->tol) {
+                *conv = 1;
+                break;
+            }
+            delta = fmin(1.0, fmax(delta, 4 * sn));
+        } else {
+            delta = 0.25 * sn;
+            if (delta < 1e-3 * o->tol) {
+                *conv = sn <= o->tol;
+                break;
+            }
+        }
+    }
+    if (it > o->max_iter)
+        it = o->max_iter;
+    /* s->r etc. for fill_contact */
+    return it;
+}
+
+static void fill_contact(const nstate *s, int iters, int conv, sh_pair_contact *c)
+{
+    memcpy(c->a, s->A.x, sizeof c->a);
+    memcpy(c->b, s->B.x, sizeof c->b);
+    double n[3];
+    for (int k = 0; k < 3; k++)
+        n[k] = s->B.n[k] - s->A.n[k];
+    double l = v3norm(n);
+    if (l > 0)
+        for (int k = 0; k < 3; k++)
+            c->n[k] = n[k] / l;
+    else
+        memcpy(c->n, s->B.n, sizeof c->n);
+    double ab[3];
+    for (int k = 0; k < 3; k++) {
+        ab[k] = c->a[k] - c->b[k];
+        c->mid[k] = 0.5 * (c->a[k] + c->b[k]);
+    }
+    c->gap = v3dot(ab, c->n);
+    c->ta = s->u[0];
+    c->pa = s->u[1];
+    c->tb = s->u[2];
+    c->pb = s->u[3];
+    c->chart_a = s->ca;
+    c->chart_b = s->cb;
+    c->feature = 0;
+    c->iter = iters;
+    double x1[3], x2[3];
+    v3cross(ab, s->A.n, x1);
+    v3cross(ab, s->B.n, x2);
+    c->grad = fmax(v3norm(x1), v3norm(x2));
+    /* a contact needs facing normals */
+    c->converged = conv && v3dot(s->A.n, s->B.n) < -0.5;
+}
+
+int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
+                   const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    nstate s;
+    s.ca = c->chart_a;
+    s.cb = c->chart_b;
+    s.u[0] = c->ta;
+    s.u[1] = c->pa;
+    s.u[2] = c->tb;
+    s.u[3] = c->pb;
+    int conv;
+    nstate s0 = s;
+    int it = newton5(A, B, &s, o, &conv, w->ew);
+    fill_contact(&s, it, conv, c);
+    if (c->converged)
+        return SH_OK;
+    s = s0;
+    it += newton4(A, B, 0, &s, o, &conv, w->ew);
+    fill_contact(&s, it, conv, c);
+    return SH_OK;
+}
+
+/* ---- candidate vertices -------------------------------------------------*/
+/* Body-frame AABB of a world box. */
+static void box_to_body(const sh_pair_body *b, const double box[6], double lo[3], double hi[3])
+{
+    for (int k = 0; k < 3; k++) {
+        lo[k] = INFINITY;
+        hi[k] = -INFINITY;
+    }
+    for (int c = 0; c < 8; c++) {
+        double xw[3] = {box[c & 1], box[2 + ((c >> 1) & 1)], box[4 + ((c >> 2) & 1)]}, xb[3];
+        world_to_body(b, xw, xb);
+        for (int k = 0; k < 3; k++) {
+            lo[k] = fmin(lo[k], xb[k]);
+            hi[k] = fmax(hi[k], xb[k]);
+        }
+    }
+}
+
+static int in_box(const double box[6], const double x[3])
+{
+    return x[0] >= box[0] && x[0] <= box[1] && x[1] >= box[2] && x[1] <= box[3] &&
+           x[2] >= box[4] && x[2] <= box[5];
+}
+
+/* Nearest vertex of the shape to body-frame point x within radius rad
+ * (body units); returns the vertex or -1, *d2 its squared distance.  Exact:
+ * cubes of cells of growing half-width r around x's cell are searched until
+ * the best distance is below r h (everything outside the cube is farther). */
+static int index_nearest(const sh_pair_shape *ps, const double x[3], double rad, double *d2)
+{
+    int c0[3];
+    for (int k = 0; k < 3; k++) {
+        double f = floor((x[k] - ps->lo[k]) * ps->inv_h);
+        if (f < -1e6) f = -1e6;
+        if (f > 1e6) f = 1e6;
+        c0[k] = (int)f;
+    }
+    double best = rad * rad;
+    int bv = -1;
+    int rmax = (int)ceil(rad * ps->inv_h) + 1;
+    for (int r = 1; r <= rmax; r++) {
+        int lo[3], hi[3];
+        for (int k = 0; k < 3; k++) {
+            lo[k] = c0[k] - r;
+            hi[k] = c0[k] + r;
+            if (lo[k] < 0) lo[k] = 0;
+            if (hi[k] >= ps->dim[k]) hi[k] = ps->dim[k] - 1;
+        }
+        if (lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2])
+            for (int cz = lo[2]; cz <= hi[2]; cz++)
+                for (int cy = lo[1]; cy <= hi[1]; cy++) {
+                    int base = (cz * ps->dim[1] + cy) * ps->dim[0];
+                    int shell = abs(cz - c0[2]) == r || abs(cy - c0[1]) == r || r == 1;
+                    for (int cx = lo[0]; cx <= hi[0]; cx++) {
+                        if (!shell && abs(cx - c0[0]) != r)
+                            continue; /* inner cells were searched at r - 1 */
+                        int c = base + cx;
+                        for (int q = ps->cstart[c]; q < ps->cstart[c + 1]; q++) {
+                            int v = ps->citem[q];
+                            const double *y = ps->xv + 3 * v;
+                            double dx = x[0] - y[0], dy = x[1] - y[1], dz = x[2] - y[2];
+                            double e = dx * dx + dy * dy + dz * dz;
+                            if (e < best) {
+                                best = e;
+                                bv = v;
+                            }
+                        }
+                    }
+                }
+        double clear = r * ps->h; /* x is inside cell c0: the cube's
+                                     boundary is at least r h away */
+        if (best <= clear * clear)
+            break;
+    }
+    *d2 = best;
+    return bv;
+}
+
+/* Collect vertices of body P inside the world box `box` (and within the
+ * sphere (ctr, srad)); stamp them and store world positions.  Returns count
+ * written to w->list starting at *cnt. */
+static void collect(const sh_pair_body *P, const double box[6], const sh_pair_body *Q,
+                    double rho, sh_pair_ws *w, unsigned gen, int *cnt)
+{
+    const double *ctr = Q->pose.pos;
+    double srad = Q->radius + rho;
+    const sh_pair_shape *ps = P->ps;
+    double lo[3], hi[3];
+    box_to_body(P, box, lo, hi);
+    int cl[3], ch[3];
+    for (int k = 0; k < 3; k++) {
+        cl[k] = (int)floor((lo[k] - ps->lo[k]) * ps->inv_h);
+        ch[k] = (int)floor((hi[k] - ps->lo[k]) * ps->inv_h);
+        if (cl[k] < 0) cl[k] = 0;
+        if (ch[k] >= ps->dim[k]) ch[k] = ps->dim[k] - 1;
+        if (cl[k] > ch[k])
+            return;
+    }
+    double sr2 = srad * srad;
+    for (int cz = cl[2]; cz <= ch[2]; cz++)
+        for (int cy = cl[1]; cy <= ch[1]; cy++) {
+            int base = (cz * ps->dim[1] + cy) * ps->dim[0];
+            for (int q = ps->cstart[base + cl[0]]; q < ps->cstart[base + ch[0] + 1]; q++) {
+                int v = ps->citem[q];
+                double *xw = w->xw + 3 * v;
+                vertex_world(P, v, xw);
+                if (!in_box(box, xw))
+                    continue;
+                double dx = xw[0] - ctr[0], dy = xw[1] - ctr[1], dz = xw[2] - ctr[2];
+                double r2 = dx * dx + dy * dy + dz * dz;
+                if (r2 > sr2)
+                    continue;
+                /* radial support bound: a point farther from Q's centroid
+                 * than Q's support along that direction (+ rho) is farther
+                 * than rho from Q */
+                double rr = sqrt(r2);
+                if (rr > rho) {
+                    double d[3] = {dx / rr, dy / rr, dz / rr}, db[3];
+                    mattvec(Q->R, d, db);
+                    if (rr > Q->pose.scale * sh_pair_support(Q->ps, db) + rho)
+                        continue;
+                }
+                w->stamp[v] = gen;
+                w->list[(*cnt)++] = v;
+            }
+        }
+}
+
+typedef struct seed {
+    double val;
+    int v, nb;
+} seed;
+
+static int seed_cmp(const void *a, const void *b)
+{
+    const seed *x = a, *y = b;
+    return (x->val > y->val) - (x->val < y->val);
+}
+static int contact_cmp(const void *a, const void *b)
+{
+    const sh_pair_contact *x = a, *y = b;
+    return (x->gap > y->gap) - (x->gap < y->gap);
+}
+
+/* Seeds from P's side against Q: signed tangent-plane distance of P's
+ * candidate vertices to Q's nearest vertex, then each connected close
+ * region's minimum and every local minimum.  Returns the number of seeds. */
+static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
+                      sh_pair_ws *w, seed *sd, int maxsd)
+{
+    unsigned gen = next_gen(w);
+    double box[6];
+    for (int k = 0; k < 3; k++) {
+        box[2 * k] = fmax(P->box[2 * k], Q->box[2 * k] - rho);
+        box[2 * k + 1] = fmin(P->box[2 * k + 1], Q->box[2 * k + 1] + rho);
+        if (!(box[2 * k + 1] >= box[2 * k]))
+            return 0;
+    }
+    (void)collect;
+    (void)index_nearest;
+    /* P's body frame -> Q's body frame: x_Q = M x_P + t */
+    const sh_pair_shape *pps = P->ps, *qs = Q->ps;
+    double k = P->pose.scale / Q->pose.scale, iq = 1.0 / Q->pose.scale, M[9], t[3], dp[3];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            M[3 * i + j] = k * (Q->R[i] * P->R[j] + Q->R[3 + i] * P->R[3 + j] + Q->R[6 + i] * P->R[6 + j]);
+    for (int i = 0; i < 3; i++)
+        dp[i] = P->pose.pos[i] - Q->pose.pos[i];
+    for (int i = 0; i < 3; i++)
+        t[i] = qs->c[i] + iq * (Q->R[i] * dp[0] + Q->R[3 + i] * dp[1] + Q->R[6 + i] * dp[2]) -
+               (M[3 * i] * pps->c[0] + M[3 * i + 1] * pps->c[1] + M[3 * i + 2] * pps->c[2]);
+#define XQ(x, y) do { y[0] = M[0] * x[0] + M[1] * x[1] + M[2] * x[2] + t[0]; \
+        y[1] = M[3] * x[0] + M[4] * x[1] + M[5] * x[2] + t[1]; \
+        y[2] = M[6] * x[0] + M[7] * x[1] + M[8] * x[2] + t[2]; } while (0)
+    double rb = rho * iq; /* search radius, Q body units */
+    /* super-block pairs (4 x 4 blocks each) by their bounding spheres */
+    double scq[4 * 16];
+    for (int sp = 0; sp < 16; sp++) {
+        XQ((pps->ssph + 4 * sp), (scq + 4 * sp));
+        scq[4 * sp + 3] = k * pps->ssph[4 * sp + 3];
+    }
+    int cnt = 0;
+    for (int sp = 0; sp < 16; sp++) {
+        const double *cs = scq + 4 * sp;
+        int sq_ok[16], nsq = 0;
+        for (int sq = 0; sq < 16; sq++) {
+            const double *c = qs->ssph + 4 * sq;
+            double dx = c[0] - cs[0], dy = c[1] - cs[1], dz = c[2] - cs[2], r = rb + cs[3] + c[3];
+            if (dx * dx + dy * dy + dz * dz <= r * r)
+                sq_ok[nsq++] = sq;
+        }
+        if (!nsq)
+            continue;
+        for (int pbk = 0; pbk < 16; pbk++) {
+            int pb = (4 * (sp / 4) + pbk / 4) * 16 + 4 * (sp % 4) + pbk % 4;
+            double cb[3], rp = k * pps->bsph[4 * pb + 3];
+            XQ((pps->bsph + 4 * pb), cb);
+            /* Q blocks within rho of this block (sphere bound), sorted */
+            int ns = 0;
+            for (int qq = 0; qq < nsq; qq++) {
+                int sq = sq_ok[qq];
+                const double *c = qs->ssph + 4 * sq;
+                double dx = c[0] - cb[0], dy = c[1] - cb[1], dz = c[2] - cb[2], r = rb + rp + c[3];
+                if (dx * dx + dy * dy + dz * dz > r * r)
+                    continue;
+                for (int qbk = 0; qbk < 16; qbk++) {
+                    int b = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
+                    const double *cc = qs->bsph + 4 * b;
+                    double ex = cc[0] - cb[0], ey = cc[1] - cb[1], ez = cc[2] - cb[2];
+                    double d2 = ex * ex + ey * ey + ez * ez, rr = rb + rp + cc[3];
+                    if (d2 > rr * rr)
+                        continue;
+                    w->qsel[ns++] = b;
+                }
+            }
+        if (!ns)
+            continue;
+        int hint = -1;
+        for (int pi = pps->bstart[pb]; pi < pps->bstart[pb + 1]; pi++) {
+            int bh = hint;
+            int v = pps->bid[pi];
+            double xb[3];
+            XQ((pps->xv + 3 * v), xb);
+            double best = rb * rb, sb = rb;
+            int bv = -1;
+            /* the previous vertex's block first (neighbouring vertices have
+             * neighbouring feet): a tight bound early, then the rest */
+            for (int q = -1; q < ns; q++) {
+                int b = q < 0 ? hint : w->qsel[q];
+                if (b < 0 || (q >= 0 && b == hint))
+                    continue;
+                const double *c = qs->bsph + 4 * b;
+                double ex = c[0] - xb[0], ey = c[1] - xb[1], ez = c[2] - xb[2], r = sb + c[3];
+                if (ex * ex + ey * ey + ez * ez >= r * r)
+                    continue;
+                int q0 = qs->bstart[b], q1 = qs->bstart[b + 1];
+                const double *X = qs->bx, *Y = qs->by, *Z = qs->bz;
+                double mn = best;
+                for (int u = q0; u < q1; u++) {
+                    double fx = X[u] - xb[0], fy = Y[u] - xb[1], fz = Z[u] - xb[2];
+                    double e = fx * fx + fy * fy + fz * fz;
+                    mn = e < mn ? e : mn;
+                }
+                if (mn < best) {
+                    for (int u = q0; u < q1; u++) {
+                        double fx = X[u] - xb[0], fy = Y[u] - xb[1], fz = Z[u] - xb[2];
+                        if (fx * fx + fy * fy + fz * fz == mn) {
+                            bv = qs->bid[u];
+                            break;
+                        }
+                    }
+                    best = mn;
+                    sb = sqrt(mn);
+                    bh = b;
+                }
+            }
+            hint = bh;
+            if (bv < 0)
+                continue;
+            const double *y = qs->xv + 3 * bv, *nn = qs->nv + 3 * bv, *qf = qs->qf + 9 * bv;
+            double dd[3] = {xb[0] - y[0], xb[1] - y[1], xb[2] - y[2]};
+            /* distance to the osculating quadric at b: h - II(du)/2 */
+            double dt = v3dot(qf, dd), dpp = v3dot(qf + 3, dd);
+            w->val[v] = Q->pose.scale * (v3dot(dd, nn) - 0.5 * (qf[6] * dt * dt + qf[7] * dt * dpp + qf[8] * dpp * dpp));
+            w->nb[v] = bv;
+            w->comp[v] = -1;
+            w->stamp[v] = gen;
+            w->list[cnt++] = v;
+        }
+        }
+    }
+#undef XQ
+    /* connected regions (8-neighbourhood) and local minima, up to rtol:
+     * the quadric estimate's error is third order in the vertex offset
+     * (~ kappa' cover^3); rtol lets near-flat regions seed every basin */
+    double rtol = 0.02 * P->pose.scale * P->ps->cover * Q->pose.scale * Q->ps->cover /
+                  fmax(Q->radius, 1e-300);
+    int ns = 0, ncomp = 0;
+    for (int q = 0; q < cnt; q++) {
+        int v0 = w->list[q];
+        if (w->comp[v0] >= 0)
+            continue;
+        int sp = 0, best = v0;
+        w->stack[sp++] = v0;
+        w->comp[v0] = ncomp;
+        while (sp) {
+            int v = w->stack[--sp];
+            if (w->val[v] < w->val[best])
+                best = v;
+            int i = v / PG, j = v % PG;
+            int islocal = 1;
+            for (int di = -1; di <= 1; di++)
+                for (int dj = -1; dj <= 1; dj++) {
+                    if (!di && !dj) continue;
+                    int u = grid_nb(i, j, di, dj);
+                    if (u < 0 || w->stamp[u] != gen) continue;
+                    if (w->val[u] < w->val[v] - rtol) islocal = 0;
+                    if (w->comp[u] < 0) {
+                        w->comp[u] = ncomp;
+                        w->stack[sp++] = u;
+                    }
+                }
+            if (islocal && ns < maxsd) {
+                sd[ns].val = w->val[v];
+                sd[ns].v = v;
+                sd[ns].nb = w->nb[v];
+                ns++;
+            }
+        }
+        (void)best;
+        ncomp++;
+    }
+    qsort(sd, ns, sizeof *sd, seed_cmp);
+    return ns;
+}
+
+static int same_contact(const sh_pair_contact *x, const sh_pair_contact *y, double tol)
+{
+    return v3dist(x->a, y->a) <= tol && v3dist(x->b, y->b) <= tol;
+}
+
+/* Newton from a seed: the signed common-normal system near contact (or
+ * penetration), the distance minimisation when clearly separated, each
+ * falling back on the other. */
+/* Second-order type of a common-normal pair: a contact is a local minimum
+ * over A of the signed distance from A's point to B, i.e. (with the foot a
+ * local closest point, H_BB > 0) the Schur complement S = H_AA - H_AB
+ * H_BB^-1 H_BA of the Hessian of f = |a - b|^2 / 2 is positive definite
+ * when separated (distance minimum) and negative definite when penetrating
+ * (deepest point).  Returns 1 for a contact. */
+static int is_contact(const sh_pair_body *A, const sh_pair_body *B, nstate *s, double gap,
+                      sh_eval_ws *ew)
+{
+    nstate_eval(A, B, s, ew);
+    const double *H = s->H;
+    double a = H[10], b = H[11], d = H[15], det = a * d - b * b;
+    double sc = fabs(H[0]) + fabs(H[5]) + fabs(a) + fabs(d);
+    if (!(a > 0 && det > 1e-300))
+        return 0;
+    /* S = H_AA - C H_BB^-1 C^T, C = H_AB (rows A, cols B) */
+    double ia = d / det, ib = -b / det, id = a / det;
+    double C[2][2] = {{H[2], H[3]}, {H[6], H[7]}}, S[3];
+    double X0[2] = {C[0][0] * ia + C[0][1] * ib, C[0][0] * ib + C[0][1] * id};
+    double X1[2] = {C[1][0] * ia + C[1][1] * ib, C[1][0] * ib + C[1][1] * id};
+    S[0] = H[0] - (X0[0] * C[0][0] + X0[1] * C[0][1]);
+    S[1] = H[1] - (X0[0] * C[1][0] + X0[1] * C[1][1]);
+    S[2] = H[5] - (X1[0] * C[1][0] + X1[1] * C[1][1]);
+    double eps = 1e-13 * sc, sdet = S[0] * S[2] - S[1] * S[1];
+    if (gap >= 0)
+        return S[0] > -eps && S[2] > -eps && sdet > -eps * sc;
+    return S[0] < eps && S[2] < eps && sdet > -eps * sc;
+}
+
+static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                       double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    nstate s = *s0;
+    int conv, it = 0;
+    if (val < tnear) {
+        it = newton5(A, B, &s, o, &conv, w->ew);
+        fill_contact(&s, it, conv, c);
+        if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
+            return;
+        if (val < 0) {
+            c->converged = 0;
+            return;
+        }
+        s = *s0;
+    }
+    int it2 = newton4(A, B, 0, &s, o, &conv, w->ew);
+    fill_contact(&s, it + it2, conv, c);
+    if (c->gap < tnear) {
+        nstate s2 = s;
+        int it3 = newton5(A, B, &s2, o, &conv, w->ew);
+        sh_pair_contact c2;
+        fill_contact(&s2, it + it2 + it3, conv, &c2);
+        if (c2.converged && is_contact(A, B, &s2, c2.gap, w->ew)) {
+            *c = c2;
+            return;
+        }
+    }
+    if (c->converged && !is_contact(A, B, &s, c->gap, w->ew))
+        c->converged = 0;
+}
+
+int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
+                     const sh_pair_opts *o, int max_contacts,
+                     sh_pair_contact *out, int *n, sh_pair_ws *w,
+                     sh_status *st)
+{
+    if (!A || !B || !o || !n || !w || (max_contacts > 0 && !out))
+        return sh_status_set(st, SH_EUSAGE, "missing argument");
+    if (!(o->d_contact >= 0) || !(o->max_pen >= 0) || o->max_iter < 1)
+        return sh_status_set(st, SH_EUSAGE, "bad pair options (d_contact %g, max_pen %g, max_iter %d)",
+                             o->d_contact, o->max_pen, o->max_iter);
+    if (A->shape->N > w->N || B->shape->N > w->N)
+        return sh_status_set(st, SH_EUSAGE, "workspace degree %d below shape degree %d", w->N,
+                             A->shape->N > B->shape->N ? A->shape->N : B->shape->N);
+    *n = 0;
+    if (!sh_pair_eob(A, B, o->d_contact, NULL))
+        return SH_OK;
+    double covA = A->pose.scale * A->ps->cover, covB = B->pose.scale * B->ps->cover;
+    /* a vertex within cover of a contact point with gap < d_contact or of
+     * a deepest point at depth <= max_pen has a vertex of the other body
+     * within this distance (the distance is 1-Lipschitz) */
+    double rho = fmax(o->d_contact, o->max_pen) + covA + covB;
+    double size = fmax(A->radius, B->radius);
+    double dtol = 1e-7 * size;     /* two Newton results closer: one contact */
+    double tnear = covA + covB;    /* below: the vertex estimate cannot tell
+                                      touching from penetrating */
+    seed sd[MAXSEED];
+    sh_pair_contact res[MAXRES];
+    int nres = 0, noverlap = 0;
+    for (int side = 0; side < (o->both_sides ? 2 : 1); side++) {
+        const sh_pair_body *P = side ? B : A, *Q = side ? A : B;
+        int ns = side_seeds(P, Q, rho, w, sd, MAXSEED);
+        for (int k = 0; k < ns && nres < MAXRES; k++) {
+            nstate s;
+            s.ca = s.cb = 0;
+            int va = side ? sd[k].nb : sd[k].v, vb = side ? sd[k].v : sd[k].nb;
+            vertex_param(va, &s.u[0], &s.u[1]);
+            vertex_param(vb, &s.u[2], &s.u[3]);
+            sh_pair_contact c;
+            solve_seed(A, B, &s, sd[k].val, tnear, o, &c, w);
+            int dup = 0;
+            for (int r = 0; r < nres && !dup; r++)
+                if (same_contact(&c, &res[r], dtol))
+                    dup = 1;
+            if (dup)
+                continue;
+            res[nres++] = c;
+            if (c.gap < 0 && c.converged)
+                noverlap++;
+        }
+    }
+    /* keep converged contacts below d_contact; drop intersection-curve
+     * artefacts (a minimisation ending at ~zero distance next to a
+     * penetrating contact) */
+    int m = 0;
+    for (int r = 0; r < nres; r++) {
+        sh_pair_contact *c = &res[r];
+        if (!c->converged || !(c->gap < o->d_contact))
+            continue;
+        if (noverlap && fabs(c->gap) <= o->d_overlap)
+            continue;
+        res[m++] = *c;
+    }
+    qsort(res, m, sizeof *res, contact_cmp);
+    *n = m;
+    for (int r = 0; r < m && r < max_contacts; r++)
+        out[r] = res[r];
+    return SH_OK;
+}
+
+/* ---- warm-started contacts ----------------------------------------------*/
+void sh_pair_cache_reset(sh_pair_cache *c)
+{
+    if (c)
+        memset(c, 0, sizeof *c);
+}
+
+static void rel_pose(const sh_pair_body *A, const sh_pair_body *B, double R[9], double t[3])
+{
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            R[3 * i + j] = A->R[i] * B->R[j] + A->R[3 + i] * B->R[3 + j] + A->R[6 + i] * B->R[6 + j];
+    double d[3] = {B->pose.pos[0] - A->pose.pos[0], B->pose.pos[1] - A->pose.pos[1],
+                   B->pose.pos[2] - A->pose.pos[2]};
+    mattvec(A->R, d, t);
+}
+
+int sh_pair_contacts_cached(const sh_pair_body *A, const sh_pair_body *B,
+                            const sh_pair_opts *o, double margin,
+                            sh_pair_cache *cache, int max_contacts,
+                            sh_pair_contact *out, int *n, int *nfull,
+                            sh_pair_ws *w, sh_status *st)
+{
+    if (!A || !B || !o || !n || !w || !cache || (max_contacts > 0 && !out))
+        return sh_status_set(st, SH_EUSAGE, "missing argument");
+    if (nfull)
+        *nfull = 0;
+    double R[9], t[3];
+    rel_pose(A, B, R, t);
+    int full = !cache->valid || !(margin > 0) || cache->margin != margin;
+    if (!full) {
+        double dt = 0, dr = 0;
+        for (int k = 0; k < 3; k++)
+            dt += (t[k] - cache->trel[k]) * (t[k] - cache->trel[k]);
+        for (int k = 0; k < 9; k++)
+            dr += (R[k] - cache->Rrel[k]) * (R[k] - cache->Rrel[k]);
+        if (sqrt(dt) + B->radius * sqrt(dr) > margin)
+            full = 1;
+    }
+    if (!full) {
+        double size = fmax(A->radius, B->radius), dtol = 1e-7 * size;
+        double tnear = A->pose.scale * A->ps->cover + B->pose.scale * B->ps->cover;
+        int m = 0;
+        for (int r = 0; r < cache->n && !full; r++) {
+            sh_pair_contact c = cache->c[r];
+            nstate s;
+            s.ca = c.chart_a;
+            s.cb = c.chart_b;
+            s.u[0] = c.ta;
+            s.u[1] = c.pa;
+            s.u[2] = c.tb;
+            s.u[3] = c.pb;
+            /* the stored gap decides the system as in the full search */
+            solve_seed(A, B, &s, c.gap, tnear, o, &c, w);
+            if (!c.converged) {
+                full = 1;
+                break;
+            }
+            int dup = 0;
+            for (int q = 0; q < m && !dup; q++)
+                dup = same_contact(&c, &cache->c[q], dtol);
+            if (!dup)
+                cache->c[m++] = c;
+        }
+        if (!full) {
+            cache->n = m;
+            int k = 0;
+            for (int r = 0; r < m; r++)
+                if (cache->c[r].gap < o->d_contact) {
+                    if (k < max_contacts)
+                        out[k] = cache->c[r];
+                    k++;
+                }
+            /* smallest gaps first */
+            if (k > 1 && max_contacts > 1)
+                qsort(out, k < max_contacts ? k : max_contacts, sizeof *out, contact_cmp);
+            *n = k;
+            return SH_OK;
+        }
+    }
+    if (nfull)
+        *nfull = 1;
+    sh_pair_opts o2 = *o;
+    if (margin > 0)
+        o2.d_contact += 2 * margin;
+    int nn = 0;
+    int rc = sh_pair_contacts(A, B, &o2, SH_PAIR_CACHE_MAX, cache->c, &nn, w, st);
+    if (rc)
+        return rc;
+    cache->n = nn < SH_PAIR_CACHE_MAX ? nn : SH_PAIR_CACHE_MAX;
+    cache->valid = margin > 0;
+    cache->margin = margin;
+    memcpy(cache->Rrel, R, sizeof R);
+    memcpy(cache->trel, t, sizeof t);
+    int k = 0;
+    for (int r = 0; r < cache->n; r++)
+        if (cache->c[r].gap < o->d_contact) {
+            if (k < max_contacts)
+                out[k] = cache->c[r];
+            k++;
+        }
+    *n = k;
+    return SH_OK;
+}
+
+/* ---- global closest points ----------------------------------------------*/
+static int coarse_collect(const sh_pair_body *P, const double box[6], const double ctr[3],
+                          double srad, double *xw, int *idx)
+{
+    int cnt = 0;
+    double sr2 = srad * srad;
+    for (int k = 0; k < CGT; k++)
+        for (int l = 0; l < CGP; l++) {
+            int v = (2 + 4 * k) * PG + 4 * l;
+            double x[3];
+            vertex_world(P, v, x);
+            if (!in_box(box, x))
+                continue;
+            double dx = x[0] - ctr[0], dy = x[1] - ctr[1], dz = x[2] - ctr[2];
+            if (dx * dx + dy * dy + dz * dz > sr2)
+                continue;
+            memcpy(xw + 3 * cnt, x, sizeof x);
+            idx[cnt++] = k * CGP + l;
+        }
+    return cnt;
+}
+
+static inline int coarse_vertex(int ci) { return (2 + 4 * (ci / CGP)) * PG + 4 * (ci % CGP); }
+
+/* Greedy descent of |x_a - x_b| over 5 x 5 grid patches, alternating. */
+static void discrete_descent(const sh_pair_body *A, const sh_pair_body *B, int *va, int *vb)
+{
+    double xa[3], xb[3];
+    vertex_world(A, *va, xa);
+    vertex_world(B, *vb, xb);
+    double best = v3dist(xa, xb);
+    for (int round = 0; round < 64; round++) {
+        int moved = 0;
+        for (int side = 0; side < 2; side++) {
+            const sh_pair_body *P = side ? B : A;
+            int *pv = side ? vb : va;
+            const double *other = side ? xa : xb;
+            int i = *pv / PG, j = *pv % PG, bv = *pv;
+            for (int di = -2; di <= 2; di++)
+                for (int dj = -2; dj <= 2; dj++) {
+                    int u = grid_nb(i, j, di, dj);
+                    if (u < 0 || u == *pv) continue;
+                    double x[3];
+                    vertex_world(P, u, x);
+                    double d = v3dist(x, other);
+                    if (d < best) {
+                        best = d;
+                        bv = u;
+                    }
+                }
+            if (bv != *pv) {
+                *pv = bv;
+                moved = 1;
+                vertex_world(P, bv, side ? xb : xa);
+            }
+        }
+        if (!moved)
+            break;
+    }
+}
+
+/* The paper's alternating projections from vertex pair (va, vb). */
+static void altproj(const sh_pair_body *A, const sh_pair_body *B, int va, int vb,
+                    const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    (void)o;
+    sh_proj_opts po;
+    sh_proj_opts_paper(&po, SH_PROJ_HUWALLNER);
+    int ca = 0, cb = 0;
+    double ta, pa, tb, pb;
+    vertex_param(va, &ta, &pa);
+    vertex_param(vb, &tb, &pb);
+    double P[3];
+    vertex_world(A, va, P);
+    int it, conv = 0;
+    const double ptol = 1e-5; /* paper's increment rule, rad */
+    for (it = 1; it <= 200; it++) {
+        double xb[3], q[3], xa[3];
+        sh_proj_result r;
+        world_to_body(B, P, xb);
+        sh_project_point_from(B->shape, xb, cb, tb, pb, &po, &r, w->pw);
+        double dtb = fabs(r.theta - tb), dpb = fabs(remainder(r.phi - pb, 2 * M_PI));
+        int chb = r.chart != cb;
+        cb = r.chart;
+        tb = r.theta;
+        pb = r.phi;
+        body_to_world(B, r.foot, q);
+        world_to_body(A, q, xa);
+        sh_project_point_from(A->shape, xa, ca, ta, pa, &po, &r, w->pw);
+        double dta = fabs(r.theta - ta), dpa = fabs(remainder(r.phi - pa, 2 * M_PI));
+        int cha = r.chart != ca;
+        ca = r.chart;
+        ta = r.theta;
+        pa = r.phi;
+        body_to_world(A, r.foot, P);
+        if (!cha && !chb && dta <= ptol && dpa <= ptol && dtb <= ptol && dpb <= ptol) {
+            conv = 1;
+            break;
+        }
+    }
+    if (it > 200)
+        it = 200;
+    nstate s;
+    s.ca = ca;
+    s.cb = cb;
+    s.u[0] = ta;
+    s.u[1] = pa;
+    s.u[2] = tb;
+    s.u[3] = pb;
+    sh_pair_eval_world(A, ca, ta, pa, 1, &s.A, w->ew);
+    sh_pair_eval_world(B, cb, tb, pb, 1, &s.B, w->ew);
+    fill_contact(&s, it, conv, c);
+}
+
+int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
+                    double d_max, const sh_pair_opts *o, sh_pair_contact *out,
+                    int *found, sh_pair_ws *w, sh_status *st)
+{
+    if (!A || !B || !o || !out || !found || !w || !(d_max >= 0))
+        return sh_status_set(st, SH_EUSAGE, "missing argument or bad d_max");
+    if (A->shape->N > w->N || B->shape->N > w->N)
+        return sh_status_set(st, SH_EUSAGE, "workspace degree %d below shape degree", w->N);
+    *found = 0;
+    if (!sh_pair_eob(A, B, d_max, NULL))
+        return SH_OK;
+    double cvA = A->pose.scale * A->ps->cover_c, cvB = B->pose.scale * B->ps->cover_c;
+    double rho = d_max + cvA + cvB;
+    double boxA[6], boxB[6];
+    for (int k = 0; k < 3; k++) {
+        boxA[2 * k] = fmax(A->box[2 * k], B->box[2 * k] - rho);
+        boxA[2 * k + 1] = fmin(A->box[2 * k + 1], B->box[2 * k + 1] + rho);
+        boxB[2 * k] = fmax(B->box[2 * k], A->box[2 * k] - rho);
+        boxB[2 * k + 1] = fmin(B->box[2 * k + 1], A->box[2 * k + 1] + rho);
+    }
+    int na = coarse_collect(A, boxA, B->pose.pos, B->radius + rho, w->cxa, w->cia);
+    int nb = coarse_collect(B, boxB, A->pose.pos, A->radius + rho, w->cxb, w->cib);
+    if (!na || !nb)
+        return SH_OK;
+    double dmin = INFINITY;
+    for (int i = 0; i < na; i++) {
+        double best = INFINITY;
+        int bj = 0;
+        const double *x = w->cxa + 3 * i;
+        for (int j = 0; j < nb; j++) {
+            const double *y = w->cxb + 3 * j;
+            double dx = x[0] - y[0], dy = x[1] - y[1], dz = x[2] - y[2];
+            double e = dx * dx + dy * dy + dz * dz;
+            if (e < best) {
+                best = e;
+                bj = j;
+            }
+        }
+        w->cval[i] = sqrt(best);
+        w->cnb[i] = bj;
+        dmin = fmin(dmin, w->cval[i]);
+    }
+    if (dmin > rho)
+        return SH_OK;
+    /* slot map coarse index -> candidate */
+    for (int c = 0; c < CNV; c++)
+        w->cslot[c] = -1;
+    for (int i = 0; i < na; i++)
+        w->cslot[w->cia[i]] = i;
+    seed sd[MAXSEED];
+    int ns = 0;
+    double lim = dmin + cvA + cvB;
+    for (int i = 0; i < na && ns < MAXSEED; i++) {
+        if (w->cval[i] > lim)
+            continue;
+        int ci = w->cia[i], k = ci / CGP, l = ci % CGP, local = 1;
+        for (int dk = -1; dk <= 1 && local; dk++)
+            for (int dl = -1; dl <= 1; dl++) {
+                int kk = k + dk, ll = (l + dl + CGP) % CGP;
+                if ((!dk && !dl) || kk < 0 || kk >= CGT) continue;
+                int s2 = w->cslot[kk * CGP + ll];
+                if (s2 >= 0 && w->cval[s2] < w->cval[i]) {
+                    local = 0;
+                    break;
+                }
+            }
+        if (local) {
+            sd[ns].val = w->cval[i];
+            sd[ns].v = coarse_vertex(ci);
+            sd[ns].nb = coarse_vertex(w->cib[w->cnb[i]]);
+            ns++;
+        }
+    }
+    qsort(sd, ns, sizeof *sd, seed_cmp);
+    if (ns > 8)
+        ns = 8;
+    sh_pair_contact best;
+    int have = 0;
+    int pairs[8][2], np = 0;
+    for (int k = 0; k < ns; k++) {
+        int va = sd[k].v, vb = sd[k].nb;
+        discrete_descent(A, B, &va, &vb);
+        int dup = 0;
+        for (int q = 0; q < np; q++)
+            if (pairs[q][0] == va && pairs[q][1] == vb)
+                dup = 1;
+        if (dup)
+            continue;
+        pairs[np][0] = va;
+        pairs[np][1] = vb;
+        np++;
+        sh_pair_contact c;
+        if (o->method == SH_PAIR_ALTPROJ) {
+            altproj(A, B, va, vb, o, &c, w);
+        } else {
+            nstate s;
+            s.ca = s.cb = 0;
+            vertex_param(va, &s.u[0], &s.u[1]);
+            vertex_param(vb, &s.u[2], &s.u[3]);
+            int conv, it = newton4(A, B, 0, &s, o, &conv, w->ew);
+            fill_contact(&s, it, conv, &c);
+        }
+        if (!have || c.gap < best.gap) {
+            best = c;
+            have = 1;
+        }
+    }
+    if (have && o->method != SH_PAIR_ALTPROJ) {
+        /* the fine-grid contact search below the coarse result: every
+         * local minimum (and penetration) closer than it */
+        sh_pair_opts o2 = *o;
+        o2.d_contact = fmin(best.converged ? best.gap : d_max, d_max);
+        if (o2.d_contact < 0)
+            o2.d_contact = 0;
+        o2.d_contact += 1e-9 * fmax(A->radius, B->radius);
+        sh_pair_contact cs[8];
+        int n2 = 0;
+        sh_pair_contacts(A, B, &o2, 8, cs, &n2, w, NULL);
+        if (n2 > 0 && (cs[0].gap < best.gap || !best.converged))
+            best = cs[0];
+    }
+    if (!have || !(best.gap < d_max))
+        return SH_OK;
+    *out = best;
+    *found = 1;
+    return SH_OK;
+}
