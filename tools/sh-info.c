@@ -8,6 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "cli.h"
+#include "shdda/scene.h"
 
 typedef struct info_opts {
     int json;   /* --json */
@@ -27,7 +28,13 @@ static const char help[] =
 "centroid, inertia (principal moments of inertia about the centroid, unit\n"
 "density, ascending), principal_axes (three unit vectors, one per moment),\n"
 "bbox (xmin xmax ymin ymax zmin zmax), esd, sphericity, r_min, r_max.\n"
-"Shapes are separated by a blank line.  Scene and trajectory files are not\n"
+"Shapes are separated by a blank line.\n"
+"Scene files (shdda-scene) get one block: file, kind, format_version,\n"
+"shapes, bodies (free, fixed, prescribed), materials (name density mu\n"
+"cohesion, one key per material), walls and wall_groups (one key per group),\n"
+"region, solids_volume, region_volume, solid_fraction (when a region is\n"
+"recorded), bbox (of the bodies, conservative), run settings (dt, n_steps,\n"
+"gravity, solver, ...; 'run: none' without them).  Trajectory files are not\n"
 "supported yet (exit 1).\n"
 "\n"
 "Options:\n"
@@ -220,6 +227,105 @@ static long format_version(const char *path)
     return v;
 }
 
+static int info_scene(const cli_common *c, printer *p, const char *file)
+{
+    sh_status st;
+    sh_scene *sc = NULL;
+    sh_status_clear(&st);
+    if (sh_scene_read(file, &sc, &st) != SH_OK)
+        return cli_status(c, file, &st);
+    int nfree = 0, nfix = 0, npre = 0;
+    for (int i = 0; i < sc->n_bodies; i++)
+        if (sc->bodies[i].motion == SH_MOTION_FREE)
+            nfree++;
+        else if (sc->bodies[i].motion == SH_MOTION_FIXED)
+            nfix++;
+        else
+            npre++;
+    char buf[256];
+    p_begin(p);
+    p_str(p, "file", file);
+    p_str(p, "kind", "scene");
+    p_int(p, "format_version", format_version(file));
+    p_int(p, "shapes", sc->n_shapes);
+    p_int(p, "bodies", sc->n_bodies);
+    p_int(p, "bodies_free", nfree);
+    p_int(p, "bodies_fixed", nfix);
+    p_int(p, "bodies_prescribed", npre);
+    p_int(p, "materials", sc->n_materials);
+    for (int i = 0; i < sc->n_materials; i++) {
+        const sh_material *m = &sc->materials[i];
+        char key[32];
+        snprintf(key, sizeof key, "material_%d", i);
+        snprintf(buf, sizeof buf, "%s density %g mu %g cohesion %g", m->name,
+                 m->density, m->mu, m->cohesion);
+        p_str(p, key, buf);
+    }
+    p_int(p, "walls", sc->n_walls);
+    p_int(p, "wall_groups", sc->n_groups);
+    for (int g = 0; g < sc->n_groups; g++) {
+        char key[32];
+        int moving = 0;
+        for (int i = sc->groups[g].first;
+             i < sc->groups[g].first + sc->groups[g].count; i++)
+            moving |= sc->walls[i].motion == SH_MOTION_PRESCRIBED;
+        snprintf(key, sizeof key, "wall_group_%d", g);
+        snprintf(buf, sizeof buf, "%s (%d primitives%s)", sc->groups[g].desc,
+                 sc->groups[g].count, moving ? ", moving" : ", fixed");
+        p_str(p, key, buf);
+    }
+    double vs = sh_scene_solids_volume(sc), vr = sh_region_volume(&sc->region);
+    if (sc->region.kind == SH_REGION_BOX) {
+        const sh_region *r = &sc->region;
+        snprintf(buf, sizeof buf, "box %g %g %g %g %g %g", r->lo[0], r->hi[0],
+                 r->lo[1], r->hi[1], r->lo[2], r->hi[2]);
+    } else if (sc->region.kind == SH_REGION_CYLINDER) {
+        const sh_region *r = &sc->region;
+        snprintf(buf, sizeof buf, "cylinder radius %g height %g base %g %g %g",
+                 r->radius, r->height, r->centre[0], r->centre[1],
+                 r->centre[2]);
+    } else {
+        snprintf(buf, sizeof buf, "none");
+    }
+    p_str(p, "region", buf);
+    p_num(p, "solids_volume", vs);
+    if (vr > 0) {
+        p_num(p, "region_volume", vr);
+        p_num(p, "solid_fraction", vs / vr);
+    }
+    if (sc->n_bodies > 0) {
+        double bb[6];
+        sh_scene_bbox(sc, 0, bb);
+        p_vec(p, "bbox", bb, 6, 0);
+    }
+    const sh_run *r = &sc->run;
+    if (!r->present) {
+        p_str(p, "run", "none");
+    } else {
+        p_str(p, "run", "present");
+        p_num(p, "dt", r->dt);
+        p_int(p, "n_steps", r->n_steps);
+        if (r->has_gravity)
+            p_vec(p, "gravity", r->gravity, 3, 0);
+        else
+            p_str(p, "gravity", "none");
+        p_str(p, "solver", r->solver);
+        if (r->output_every > 0)
+            p_int(p, "output_every", r->output_every);
+        if (r->checkpoint_every > 0)
+            p_int(p, "checkpoint_every", r->checkpoint_every);
+        if (!isnan(r->d_contact))
+            p_num(p, "d_contact", r->d_contact);
+        if (!isnan(r->d_overlap))
+            p_num(p, "d_overlap", r->d_overlap);
+        p_num(p, "newmark_gamma", r->newmark_gamma);
+        p_num(p, "newmark_beta", r->newmark_beta);
+    }
+    p_end(p);
+    sh_scene_free(sc);
+    return CLI_EXIT_OK;
+}
+
 static int info_h5(const cli_common *c, printer *p, const char *file)
 {
     char kind[64];
@@ -231,6 +337,8 @@ static int info_h5(const cli_common *c, printer *p, const char *file)
     sh_status_clear(&st);
     if (sh_h5_file_kind(file, kind, sizeof kind, &st) != SH_OK)
         return cli_status(c, file, &st);
+    if (strcmp(kind, "scene") == 0)
+        return info_scene(c, p, file);
     if (strcmp(kind, "shape") != 0) {
         char what[96];
         snprintf(what, sizeof what, "%s (not supported yet)", kind);

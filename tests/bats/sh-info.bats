@@ -137,7 +137,7 @@ assert abs(s["volume"] - float(sys.argv[1])) <= 1e-9 * s["volume"], (s["volume"]
     assert_only_files info.txt
 }
 
-@test "sh-info: scene files are not supported yet (exit 1)" {
+@test "sh-info: an incomplete scene file is rejected (exit 1, names the file and what is wrong)" {
     "$PYTHON" -c '
 import h5py, sys
 with h5py.File(sys.argv[1], "w") as f:
@@ -146,9 +146,6 @@ with h5py.File(sys.argv[1], "w") as f:
 ' scene.h5
     run --separate-stderr "$SH_BIN/sh-info" scene.h5
     assert_failure 1
-    assert_line "kind: scene (not supported yet)"
-    [ "$stderr" = "sh-info: scene.h5: kind: scene (not supported yet)" ]
-    run --separate-stderr "$SH_BIN/sh-info" --json scene.h5
-    assert_failure 1
-    "$PYTHON" -c 'import json,sys; d = json.load(sys.stdin); assert d[0]["kind"] == "scene"' <<<"$output"
+    [[ "$stderr" == "sh-info: scene.h5: "* ]]
+    [[ "$stderr" == *"length_unit"* ]]
 }
