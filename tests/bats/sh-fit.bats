@@ -51,17 +51,15 @@ load helpers
     assert_only_files
 }
 
-@test "sh-fit: --from mesh/voxels/points not supported yet, unknown kind exit 2" {
-    for k in mesh voxels points; do
-        run --separate-stderr "$SH_BIN/sh-fit" --from "$k" x.stl -o g.h5
-        assert_failure 2
-        [[ "$stderr" == *"sh-fit: --from $k: not supported yet (anm)"* ]]
-    done
-    run "$SH_BIN/sh-fit" --from stl x.stl -o g.h5
+@test "sh-fit: unknown --from kind and unknown suffix exit 2" {
+    run --separate-stderr "$SH_BIN/sh-fit" --from stl x.stl -o g.h5
     assert_failure 2
-    run "$SH_BIN/sh-fit" grain.stl -o g.h5
+    [[ "$stderr" == *"--from stl: unknown input kind"* ]]
+    run "$SH_BIN/sh-fit" grain.foo -o g.h5
     assert_failure 2
     assert_output --partial "--from"
+    run "$SH_BIN/sh-fit" grain.stl -o g.h5
+    assert_failure 1
     assert_only_files
 }
 

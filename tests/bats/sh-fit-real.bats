@@ -1,0 +1,190 @@
+#!/usr/bin/env bats
+# sh-fit on real-grain inputs: meshes (native and meshio), voxel images
+# (TIFF, raw, HDF5), point clouds; the hard cases; reports; the pipeline.
+load helpers
+
+# grain.stl / grain.ply / grain.obj: the fitted surface of grain 20001
+mkgrain() {
+    "$SH_BIN/sh-fit" -q -N 9 "$G20001" -o ref.h5 --mesh-out grain.stl
+}
+
+# balls.tif / balls.raw / balls.h5: two spheres (radius 9 voxels) joined by a
+# contact bar, plus a speck; 48 x 28 x 28 uint8 (0/255)
+mkballs() {
+    "$PYTHON" - <<'PY'
+import numpy as np, struct, h5py
+nz, ny, nx = 28, 28, 48
+z, y, x = np.mgrid[0:nz, 0:ny, 0:nx].astype(float)
+img = np.zeros((nz, ny, nx), np.uint8)
+for cx in (13.5, 34.5):
+    img[(x - cx)**2 + (y - 13.5)**2 + (z - 13.5)**2 < 81] = 255
+img[12:15, 12:15, 13:35] = 255          # contact bar
+img[2, 2, 2] = 255                       # speck
+img.tofile("balls.raw")
+with h5py.File("balls.h5", "w") as f:
+    f["image"] = img
+def tiff(path, vol):
+    pages, h, w = vol.shape
+    out = bytearray(b"II*\0" + struct.pack("<I", 8))
+    off = 8
+    for p in range(pages):
+        data = off + 2 + 12 * 9 + 4
+        nxt = data + h * w if p + 1 < pages else 0
+        ent = [(256, 4, w), (257, 4, h), (258, 3, 8), (259, 3, 1), (262, 3, 1),
+               (273, 4, data), (277, 3, 1), (278, 4, h), (279, 4, h * w)]
+        out += struct.pack("<H", len(ent))
+        for t, ty, v in ent:
+            out += struct.pack("<HHI", t, ty, 1) + (struct.pack("<HH", v, 0) if ty == 3 else struct.pack("<I", v))
+        out += struct.pack("<I", nxt) + vol[p].tobytes()
+        off = data + h * w
+    open(path, "wb").write(bytes(out))
+tiff("balls.tif", img)
+tiff("empty.tif", np.zeros((8, 8, 8), np.uint8))
+PY
+}
+
+@test "sh-fit mesh: STL native, PLY/OBJ/VTK via meshio, same surface" {
+    mkgrain
+    "$PYTHON" "$REPO_ROOT/python/sh_mesh_helper.py" read grain.stl > /dev/null
+    for f in grain.ply grain.obj grain.vtk; do
+        "$PYTHON" -c 'import meshio, sys; m = meshio.read("grain.stl"); meshio.write(sys.argv[1], m)' "$f"
+    done
+    run "$SH_BIN/sh-fit" grain.stl -o s.h5
+    assert_success
+    [[ "$output" == "grain: degree 15 (mesh, normal), RMS "* ]]
+    run "$SH_BIN/sh-fit" -q grain.ply -o p.h5 --meshio
+    assert_success
+    run "$SH_BIN/sh-fit" -q grain.obj -o o.h5 --meshio
+    assert_success
+    run "$SH_BIN/sh-fit" -q grain.vtk -o v.h5
+    assert_success
+    # same coefficients: STL is float32, the others hold its values exactly
+    run "$PYTHON" - <<'PY'
+import h5py, numpy as np
+c = [h5py.File(f, "r")["shapes/0/coef"][()] for f in ("s.h5", "p.h5", "o.h5", "v.h5")]
+s = np.abs(c[0]).max()
+for x in c[1:]:
+    assert np.abs(x - c[0]).max() <= 1e-6 * s, np.abs(x - c[0]).max() / s
+g = h5py.File("s.h5", "r")["shapes/0/fit"].attrs
+assert g["input_kind"] in ("mesh", b"mesh") and int(g["degree"]) == 15
+assert float(g["rms_rel"]) < 2e-3 and abs(float(g["volume_error"])) < 2e-3
+print("ok")
+PY
+    assert_output "ok"
+}
+
+@test "sh-fit voxels: TIFF --all separates touching grains, drops the speck" {
+    mkballs
+    run --separate-stderr "$SH_BIN/sh-fit" balls.tif --all -o g.h5 --report r.tsv
+    assert_success
+    [ "${#lines[@]}" -eq 2 ]
+    [[ "${lines[0]}" == "balls-1: degree 15 (voxels, normal)"* ]]
+    [[ "$stderr" == *"split from a component of 2 touching grains"* ]]
+    [[ "$stderr" == *"dropped 1 speck"* ]]
+    # each part about one ball: 4/3 pi 9^3 = 3054 voxels (within 15 %: the
+    # cut through the bar)
+    awk -F'\t' 'NR > 1 { v = $14; if (v < 0.85 * 3054 || v > 1.15 * 3054) exit 1 }' r.tsv
+    [ "$(awk -F'\t' 'NR > 1' r.tsv | wc -l)" -eq 2 ]
+    run --separate-stderr "$SH_BIN/sh-fit" balls.tif --all --no-split -o n.h5
+    [[ "$status" -ne 0 || "$stderr" == *warning* ]]
+}
+
+@test "sh-fit voxels: raw (--dims --type) and HDF5 give the TIFF's result" {
+    mkballs
+    "$SH_BIN/sh-fit" -q balls.tif -o t.h5 --report t.tsv
+    "$SH_BIN/sh-fit" -q balls.raw --dims 48,28,28 --type uint8 -o r.h5 --report r.tsv
+    "$SH_BIN/sh-fit" -q balls.h5 --dataset image -o h.h5 --report h.tsv
+    [ "$(cut -f14 t.tsv)" = "$(cut -f14 r.tsv)" ]
+    [ "$(cut -f14 t.tsv)" = "$(cut -f14 h.tsv)" ]
+    run "$SH_BIN/sh-fit" balls.raw --dims 48,28,27 -o x.h5
+    assert_failure 1
+    assert_output --partial "size"
+    run "$SH_BIN/sh-fit" balls.raw -o x.h5
+    assert_failure 2
+}
+
+@test "sh-fit voxels: empty image exits 1 naming it, writes nothing" {
+    mkballs
+    rm -f balls.*
+    run --separate-stderr "$SH_BIN/sh-fit" empty.tif -o g.h5
+    assert_failure 1
+    [[ "$stderr" == "sh-fit: empty.tif: empty image"* ]]
+    assert_only_files empty.tif
+}
+
+@test "sh-fit points: x y z and x y z nx ny nz clouds" {
+    mkgrain
+    "$PYTHON" - <<'PY'
+import numpy as np, meshio
+m = meshio.read("grain.stl")
+p = np.unique(m.points, axis=0)
+np.savetxt("pts.xyz", p)
+PY
+    run "$SH_BIN/sh-fit" pts.xyz --from points -N 10 -o g.h5 --report r.json
+    assert_success
+    [[ "$output" == "pts: degree 10 (points, normal)"* ]]
+    "$PYTHON" -c 'import json; d = json.load(open("r.json"))[0]; assert d["rms_rel"] < 5e-3, d' 
+    printf '1 2 3\n4 5\n' > bad.xyz
+    run "$SH_BIN/sh-fit" bad.xyz -o b.h5
+    assert_failure 1
+    assert_output --partial "line 2"
+}
+
+@test "sh-fit mesh: C-shaped body is refused, open mesh is closed and reported" {
+    "$PYTHON" - <<'PY'
+import numpy as np, meshio
+na, nb, arc = 60, 16, np.radians(300)
+a = np.linspace(0, arc, na); b = np.linspace(0, 2 * np.pi, nb, endpoint=False)
+A, B = np.meshgrid(a, b, indexing="ij")
+r = 1 + 0.3 * np.cos(B)
+pts = np.c_[(r * np.cos(A)).ravel(), (r * np.sin(A)).ravel(), (0.3 * np.sin(B)).ravel()]
+pts = np.vstack([pts, [1, 0, 0], [np.cos(arc), np.sin(arc), 0]])
+c0, c1 = len(pts) - 2, len(pts) - 1
+tri = []
+for i in range(na - 1):
+    for j in range(nb):
+        p, q = i * nb + j, i * nb + (j + 1) % nb
+        tri += [(p, p + nb, q), (q, p + nb, q + nb)]
+for j in range(nb):
+    tri += [(c0, j, (j + 1) % nb), (c1, (na - 1) * nb + (j + 1) % nb, (na - 1) * nb + j)]
+meshio.write("c.stl", meshio.Mesh(pts, [("triangle", np.array(tri))]))
+# open: a sphere with a cap cut off
+u = np.linspace(0.3, np.pi, 30); v = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+U, V = np.meshgrid(u, v, indexing="ij")
+sp = np.c_[(np.sin(U) * np.cos(V)).ravel(), (np.sin(U) * np.sin(V)).ravel(), np.cos(U).ravel()]
+t = []
+for i in range(29):
+    for j in range(40):
+        p, q = i * 40 + j, i * 40 + (j + 1) % 40
+        t += [(p, p + 40, q), (q, p + 40, q + 40)]
+meshio.write("open.ply", meshio.Mesh(sp, [("triangle", np.array(t))]))
+PY
+    run --separate-stderr "$SH_BIN/sh-fit" c.stl -o c.h5
+    assert_failure 1
+    [[ "$stderr" == "sh-fit: c.stl: not star-shaped about its centroid: "* ]]
+    [ ! -e c.h5 ]
+    run --separate-stderr "$SH_BIN/sh-fit" open.ply -o o.h5 -N 8
+    assert_success
+    # the open cap (40 edges) and the unwelded south-pole ring: closed, reported
+    [[ "$stderr" == *"open mesh: closed "*" boundary edges)"* ]]
+}
+
+@test "sh-fit: --target-error picks a degree, --report - prints TSV" {
+    mkgrain
+    run "$SH_BIN/sh-fit" grain.stl --target-error 0.01 -o g.h5 --report -
+    assert_success
+    [ "${#lines[@]}" -eq 2 ]
+    [[ "${lines[0]}" == name*degree* ]]
+    d=$(awk -F'\t' 'NR == 2 { print $5 }' <<<"$output")
+    [ "$d" -ge 2 ] && [ "$d" -lt 15 ]
+    run "$SH_BIN/sh-fit" grain.stl --method quadrature -N 12 -o q.h5 -q
+    assert_success
+    [ "$("$SH_BIN/sh-info" q.h5 | value degree)" = 12 ]
+}
+
+@test "pipelines/fit-real-grains.sh runs and writes its library and report" {
+    run "$REPO_ROOT/pipelines/fit-real-grains.sh" out
+    assert_success
+    [ -s out/grains.h5 ] && [ -s out/report.tsv ] && [ -s out/scan-grains.h5 ]
+    [ "$(awk -F'\t' 'NR > 1' out/report.tsv | wc -l)" -ge 3 ]
+}
