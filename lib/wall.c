@@ -401,6 +401,41 @@ int sh_wall_contacts(const sh_pair_body *A, const sh_wall *wall,
         cc.pb = v3dot(db, wall->e2);
         cc.chart_b = 0;
         cc.feature = st2.feat;
+        /* A finite polygon is a thin plate: a grain point behind its plane
+         * by more than its projection's distance to the rim has come round
+         * the rim (a grain through the hourglass's bottom opening), not
+         * through the face.  It is an edge contact then, at the distance
+         * from the point to the rim, with the normal from the rim to it. */
+        if (wall->kind == SH_WALL_POLYGON && st2.feat == 0 && cc.gap < 0) {
+            double best = INFINITY, bx = 0, by = 0;
+            int bf = 0, nvw = wall->nv;
+            for (int e = 0; e < nvw; e++) {
+                const double *va = wall->v2[e], *vb = wall->v2[(e + 1) % nvw];
+                double ex = vb[0] - va[0], ey = vb[1] - va[1];
+                double t = ((cc.tb - va[0]) * ex + (cc.pb - va[1]) * ey) / (ex * ex + ey * ey);
+                t = t < 0 ? 0 : t > 1 ? 1 : t;
+                double px = va[0] + t * ex, py = va[1] + t * ey;
+                double d2 = (cc.tb - px) * (cc.tb - px) + (cc.pb - py) * (cc.pb - py);
+                if (d2 < best) { best = d2; bx = px; by = py; bf = 1 + e; }
+            }
+            if (sqrt(best) < -cc.gap) {
+                double q[3], r[3];
+                for (int i = 0; i < 3; i++) {
+                    q[i] = wall->p[i] + bx * wall->e1[i] + by * wall->e2[i];
+                    r[i] = cc.a[i] - q[i];
+                }
+                double l = v3norm(r);
+                memcpy(cc.b, q, sizeof cc.b);
+                for (int i = 0; i < 3; i++) {
+                    cc.n[i] = l > 0 ? r[i] / l : wall->n[i];
+                    cc.mid[i] = 0.5 * (cc.a[i] + cc.b[i]);
+                }
+                cc.gap = l;
+                cc.tb = bx;
+                cc.pb = by;
+                cc.feature = bf;
+            }
+        }
         cc.iter = it;
         double x1[3];
         v3cross(cc.n, st2.X.n, x1);
