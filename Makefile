@@ -110,8 +110,8 @@ check-deps:
 # Runs the normal build's tests, then a sanitizer build's, and prints one
 # combined line "N passed, M failed" last.
 test: deps
-	@$(MAKE) --no-print-directory all unit BUILD=build
-	@$(MAKE) --no-print-directory all unit BUILD=build-san SAN=1
+	@$(MAKE) --no-print-directory -j2 all unit BUILD=build
+	@$(MAKE) --no-print-directory -j2 all unit BUILD=build-san SAN=1
 	@sh tests/run.sh build build-san
 
 bench: all

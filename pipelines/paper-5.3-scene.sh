@@ -30,7 +30,7 @@ mkdir -p "$out"
 
 sh-fit -q -N 14 "$samples"/Ottawa-sand-anm-*.dat -o "$out/grains.h5" --force
 sh-pack -q "$out/grains.h5" --esd 1.5 --orient random --seed 1 \
-        --box 10,10,10,0,0,14.5 -n "$n" \
+        --box 10,10,10,0,0,10.5 -n "$n" \
         --hourglass 22,6.6,9,0,0,0 \
         --gravity 0,0,-9.81 --dt 0.001 --steps 2000 \
         -o "$out/scene.h5" --force

@@ -2,6 +2,8 @@
 # Run the unit tests and the bats tool tests for each build directory given
 # (e.g. "build build-san"), then print one line "N passed, M failed".
 set -u
+# one BLAS thread: OpenBLAS (pulled in by python3-siconos) spins otherwise
+export OPENBLAS_NUM_THREADS=1 OMP_WAIT_POLICY=passive
 cd "$(dirname "$0")/.."
 total_pass=0; total_fail=0
 log=$(mktemp); trap 'rm -f "$log"' EXIT

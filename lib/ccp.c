@@ -1,0 +1,468 @@
+/* Contact force solvers for the DDA step (see lib/ccp.h).
+ *
+ * The problem is posed on end-of-step velocities (lib/ccp.h).
+ * Default ("cone"): projected Gauss-Seidel on the exact Coulomb law with the
+ * isotropic cone, one contact at a time: the normal force from the
+ * end-of-step gap, then the tangential force projected onto the disc of
+ * radius c + mu p_n.  Warm-started from the previous step's forces matched by
+ * body pair and contact position, which makes resting contacts converge in a
+ * few sweeps.
+ *
+ * Paper ("paper"): the fixed-tangent variational inequality of Eq. 35-39,
+ * solved by the projection-contraction method of He & Liao (2002) with the
+ * self-adaptive step, inside the compatibility iteration on
+ * tau = c + mu p_n (Zheng et al. 2016).  Variables are scaled by the diagonal
+ * of the Delassus operator so that the projection step is dimensionless.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "ccp.h"
+
+struct ccp_ws {
+    int cap, nb;
+    double *ddf;        /* 6 nb: copy of the force-free increments */
+    double *u, *ut, *Fu, *Fut, *e, *d, *tau, *s;   /* 2 per contact */
+    double *tdir;       /* paper: 3 per contact, the fixed tangent */
+};
+
+ccp_ws *ccp_ws_alloc(int cap, int nb)
+{
+    ccp_ws *w = calloc(1, sizeof *w);
+    if (!w)
+        return NULL;
+    w->cap = cap;
+    w->nb = nb;
+    w->ddf = malloc((6 * (size_t)nb + 19 * (size_t)cap + 1) * sizeof(double));
+    if (!w->ddf) {
+        free(w);
+        return NULL;
+    }
+    w->u = w->ddf + 6 * (size_t)nb;
+    w->ut = w->u + 2 * (size_t)cap;
+    w->Fu = w->ut + 2 * (size_t)cap;
+    w->Fut = w->Fu + 2 * (size_t)cap;
+    w->e = w->Fut + 2 * (size_t)cap;
+    w->d = w->e + 2 * (size_t)cap;
+    w->tau = w->d + 2 * (size_t)cap;
+    w->s = w->tau + 2 * (size_t)cap;
+    w->tdir = w->s + 2 * (size_t)cap;
+    return w;
+}
+
+void ccp_ws_free(ccp_ws *w)
+{
+    if (!w)
+        return;
+    free(w->ddf);
+    free(w);
+}
+
+static inline double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static inline void cross3(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+static inline void matvec(const double *M, const double *x, double *y)
+{
+    for (int i = 0; i < 3; i++)
+        y[i] = M[3 * i] * x[0] + M[3 * i + 1] * x[1] + M[3 * i + 2] * x[2];
+}
+
+/* relative displacement of A's point w.r.t. B's point along e */
+static double rel_disp(const ccp_problem *pr, const dda_contact *c, const double *e)
+{
+    const double *da = pr->v + 6 * c->a;
+    double t[3], ya, yb;
+    cross3(da + 3, c->ra, t);
+    ya = dot3(e, da) + dot3(e, t);
+    if (c->b >= 0) {
+        const double *db = pr->v + 6 * c->b;
+        cross3(db + 3, c->rb, t);
+        yb = dot3(e, db) + dot3(e, t);
+    } else {
+        yb = pr->wall_vel ? dot3(e, pr->wall_vel + 3 * (-1 - c->b)) : 0.0;
+    }
+    return ya - yb;
+}
+
+/* apply force F (world, on A) to the body increments */
+static void apply_force(ccp_problem *pr, const dda_contact *c, const double *F)
+{
+    double tq[3], dr[3];
+    int a = c->a;
+    double f = pr->h * pr->inv_mass[a];
+    if (f > 0) {
+        double *da = pr->v + 6 * a;
+        cross3(c->ra, F, tq);
+        matvec(pr->Iw_inv + 9 * a, tq, dr);
+        for (int k = 0; k < 3; k++) {
+            da[k] += f * F[k];
+            da[3 + k] += pr->h * dr[k];
+        }
+    }
+    if (c->b >= 0 && pr->inv_mass[c->b] > 0) {
+        int b = c->b;
+        double *db = pr->v + 6 * b;
+        double g = pr->h * pr->inv_mass[b];
+        cross3(c->rb, F, tq);
+        matvec(pr->Iw_inv + 9 * b, tq, dr);
+        for (int k = 0; k < 3; k++) {
+            db[k] -= g * F[k];
+            db[3 + k] -= pr->h * dr[k];
+        }
+    }
+}
+
+/* diagonal Delassus entry along e (m/N) */
+static double delassus(const ccp_problem *pr, const dda_contact *c, const double *e)
+{
+    double rx[3], t[3], w = 0;
+    if (pr->inv_mass[c->a] > 0) {
+        cross3(c->ra, e, rx);
+        matvec(pr->Iw_inv + 9 * c->a, rx, t);
+        w += pr->inv_mass[c->a] + dot3(rx, t);
+    }
+    if (c->b >= 0 && pr->inv_mass[c->b] > 0) {
+        cross3(c->rb, e, rx);
+        matvec(pr->Iw_inv + 9 * c->b, rx, t);
+        w += pr->inv_mass[c->b] + dot3(rx, t);
+    }
+    return pr->h * w;
+}
+
+static void world_force(const dda_contact *c, const double *p, double *F)
+{
+    for (int k = 0; k < 3; k++)
+        F[k] = p[0] * c->n[k] + p[1] * c->t1[k] + p[2] * c->t2[k];
+}
+
+/* warm start: cached world force of the nearest cached contact of the same
+ * pair within match_dist (cache and contacts are both in (a, b) order) */
+static void warm_start(ccp_problem *pr)
+{
+    int j0 = 0;
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        c->p[0] = c->p[1] = c->p[2] = 0.0;
+        while (j0 < pr->ncache && (pr->cache[j0].a < c->a ||
+                                   (pr->cache[j0].a == c->a && pr->cache[j0].b < c->b)))
+            j0++;
+        double best = pr->match_dist * pr->match_dist;
+        int jb = -1;
+        double mid[3];
+        for (int q = 0; q < 3; q++) mid[q] = 0.5 * (c->pa[q] + c->pb[q]);
+        for (int j = j0; j < pr->ncache && pr->cache[j].a == c->a && pr->cache[j].b == c->b; j++) {
+            double d2 = 0;
+            for (int q = 0; q < 3; q++) {
+                double t = pr->cache[j].mid[q] - mid[q];
+                d2 += t * t;
+            }
+            if (d2 < best) {
+                best = d2;
+                jb = j;
+            }
+        }
+        if (jb < 0)
+            continue;
+        const double *F = pr->cache[jb].p;
+        double pn = dot3(F, c->n);
+        if (pn <= 0)
+            continue;
+        c->p[0] = pn;
+        if (c->rows == 3) {
+            double pt1 = dot3(F, c->t1), pt2 = dot3(F, c->t2), lim = c->coh + c->mu * pn;
+            double l = sqrt(pt1 * pt1 + pt2 * pt2);
+            if (l > lim && l > 0) {
+                pt1 *= lim / l;
+                pt2 *= lim / l;
+            }
+            c->p[1] = pt1;
+            c->p[2] = pt2;
+        }
+        double Fw[3];
+        world_force(c, c->p, Fw);
+        apply_force(pr, c, Fw);
+    }
+}
+
+static void work_terms(ccp_problem *pr, const ccp_ws *w, ccp_result *res)
+{
+    /* y evaluated on the final increments: friction dissipation -p_t . y_t,
+     * normal work p_n y_n, work of moving walls on the bodies F . d_wall */
+    (void)w;
+    res->friction_work = 0;
+    res->normal_work = 0;
+    res->wall_work = 0;
+    res->n_active = 0;
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        if (c->p[0] > 0)
+            res->n_active++;
+        double yn = rel_disp(pr, c, c->n);
+        res->normal_work += pr->dt * c->p[0] * yn;
+        if (c->rows == 3)
+            res->friction_work -= pr->dt * (c->p[1] * rel_disp(pr, c, c->t1) + c->p[2] * rel_disp(pr, c, c->t2));
+        if (c->b < 0 && pr->wall_vel) {
+            double F[3];
+            world_force(c, c->p, F);
+            res->wall_work -= pr->dt * dot3(F, pr->wall_vel + 3 * (-1 - c->b));
+        }
+    }
+}
+
+int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
+{
+    memset(res, 0, sizeof *res);
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        c->Wn = delassus(pr, c, c->n);
+        c->Wt = c->rows == 3 ? 0.5 * (delassus(pr, c, c->t1) + delassus(pr, c, c->t2)) : 0.0;
+    }
+    warm_start(pr);
+    int it = 0, conv = pr->nc == 0;
+    double resid = 0;
+    while (!conv && it < pr->max_iter) {
+        it++;
+        resid = 0;
+        for (int k = 0; k < pr->nc; k++) {
+            dda_contact *c = &pr->c[k];
+            if (!(c->Wn > 0))
+                continue;
+            double gn = c->bias + rel_disp(pr, c, c->n);
+            double pn = c->p[0] - gn / c->Wn;
+            if (pn < 0) pn = 0;
+            double dpn = pn - c->p[0];
+            double r = fabs(dpn) * c->Wn;
+            if (dpn != 0) {
+                double F[3] = {dpn * c->n[0], dpn * c->n[1], dpn * c->n[2]};
+                apply_force(pr, c, F);
+                c->p[0] = pn;
+            }
+            if (c->rows == 3 && c->Wt > 0) {
+                double y1 = rel_disp(pr, c, c->t1), y2 = rel_disp(pr, c, c->t2);
+                double q1 = c->p[1] - y1 / c->Wt, q2 = c->p[2] - y2 / c->Wt;
+                double lim = c->coh + c->mu * c->p[0], l = sqrt(q1 * q1 + q2 * q2);
+                if (l > lim) {
+                    double f = l > 0 ? lim / l : 0.0;
+                    q1 *= f;
+                    q2 *= f;
+                }
+                double d1 = q1 - c->p[1], d2 = q2 - c->p[2];
+                if (d1 != 0 || d2 != 0) {
+                    double F[3];
+                    for (int j = 0; j < 3; j++) F[j] = d1 * c->t1[j] + d2 * c->t2[j];
+                    apply_force(pr, c, F);
+                    c->p[1] = q1;
+                    c->p[2] = q2;
+                }
+                double rt = sqrt(d1 * d1 + d2 * d2) * c->Wt;
+                if (rt > r) r = rt;
+            }
+            if (r > resid) resid = r;
+        }
+        if (resid <= pr->tol)
+            conv = 1;
+    }
+    res->iterations = it;
+    res->residual = resid;
+    work_terms(pr, w, res);
+    return conv ? 0 : 1;
+}
+
+/* ---- paper mode -------------------------------------------------------------*/
+/* F(u) for u = (p_n, p_t) per contact: relative displacements (g0 + y_n, y_t)
+ * scaled by 1/W (force units), from scratch on the force-free increments. */
+static void paper_F(ccp_problem *pr, ccp_ws *w, const double *u, double *F)
+{
+    memcpy(pr->v, w->ddf, 6 * (size_t)pr->nb * sizeof(double));
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        const double *t = w->tdir + 3 * k;
+        double Fw[3];
+        for (int j = 0; j < 3; j++) Fw[j] = u[2 * k] * c->n[j] + u[2 * k + 1] * t[j];
+        apply_force(pr, c, Fw);
+    }
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        F[2 * k] = (c->bias + rel_disp(pr, c, c->n)) / w->s[2 * k];
+        F[2 * k + 1] = c->rows == 3 ? rel_disp(pr, c, w->tdir + 3 * k) / w->s[2 * k + 1] : 0.0;
+    }
+}
+
+static void paper_project(const ccp_problem *pr, const ccp_ws *w, double *u)
+{
+    for (int k = 0; k < pr->nc; k++) {
+        if (u[2 * k] < 0) u[2 * k] = 0;
+        double t = w->tau[k];
+        if (u[2 * k + 1] > t) u[2 * k + 1] = t;
+        if (u[2 * k + 1] < -t) u[2 * k + 1] = -t;
+    }
+}
+
+int ccp_solve_paper(ccp_problem *pr, ccp_ws *w, ccp_result *res)
+{
+    memset(res, 0, sizeof *res);
+    const int n2 = 2 * pr->nc;
+    memcpy(w->ddf, pr->v, 6 * (size_t)pr->nb * sizeof(double));
+    /* fixed tangent from the force-free relative motion (paper Sec. 3.2) */
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        double *t = w->tdir + 3 * k;
+        double y1 = rel_disp(pr, c, c->t1), y2 = rel_disp(pr, c, c->t2), l = sqrt(y1 * y1 + y2 * y2);
+        for (int j = 0; j < 3; j++)
+            t[j] = l > 1e-300 ? (y1 * c->t1[j] + y2 * c->t2[j]) / l : c->t1[j];
+        c->Wn = delassus(pr, c, c->n);
+        c->Wt = c->rows == 3 ? delassus(pr, c, t) : 1.0;
+        w->s[2 * k] = c->Wn > 0 ? c->Wn : 1.0;
+        w->s[2 * k + 1] = c->Wt > 0 ? c->Wt : 1.0;
+        w->u[2 * k] = w->u[2 * k + 1] = 0.0;
+        w->tau[k] = c->coh; /* first compatibility pass: p_n = 0 */
+    }
+    double beta = 1.0, resid = 0;
+    int it = 0, outer = 0, conv = pr->nc == 0;
+    while (!conv && outer < 100 && it < pr->max_iter) {
+        outer++;
+        /* inner: projection-contraction for the VI with fixed tau */
+        int inner_conv = 0;
+        paper_F(pr, w, w->u, w->Fu);
+        while (it < pr->max_iter) {
+            it++;
+            for (int i = 0; i < n2; i++) w->ut[i] = w->u[i] - beta * w->Fu[i];
+            paper_project(pr, w, w->ut);
+            paper_F(pr, w, w->ut, w->Fut);
+            double ee = 0, dd = 0, ed = 0, fdiff = 0, emax = 0;
+            for (int i = 0; i < n2; i++) {
+                w->e[i] = w->u[i] - w->ut[i];
+                double df = beta * (w->Fu[i] - w->Fut[i]);
+                w->d[i] = w->e[i] - df;
+                ee += w->e[i] * w->e[i];
+                fdiff += df * df;
+                double sc = w->s[i] * fabs(w->e[i]) / beta;
+                if (sc > emax) emax = sc;
+            }
+            resid = emax;
+            if (emax <= pr->tol) {
+                inner_conv = 1;
+                break;
+            }
+            double r = sqrt(fdiff / (ee > 0 ? ee : 1e-300));
+            if (r > 0.9) { /* step too long: shrink and retry */
+                beta *= 0.7 / r;
+                continue;
+            }
+            for (int i = 0; i < n2; i++) {
+                dd += w->d[i] * w->d[i];
+                ed += w->e[i] * w->d[i];
+            }
+            double alpha = dd > 0 ? 1.8 * ed / dd : 0.0;
+            for (int i = 0; i < n2; i++) w->u[i] -= alpha * w->d[i];
+            paper_F(pr, w, w->u, w->Fu);
+            if (r < 0.3)
+                beta *= 1.5;
+        }
+        /* compatibility: tau = c + mu p_n */
+        double dtau = 0;
+        for (int k = 0; k < pr->nc; k++) {
+            const dda_contact *c = &pr->c[k];
+            double pn = w->u[2 * k] * 1.0;
+            double tn = c->rows == 3 ? c->coh + c->mu * (pn > 0 ? pn : 0) : 0.0;
+            double dlt = fabs(tn - w->tau[k]) * w->s[2 * k + 1];
+            if (dlt > dtau) dtau = dlt;
+            w->tau[k] = tn;
+        }
+        if (inner_conv && dtau <= pr->tol)
+            conv = 1;
+    }
+    /* final forces and increments */
+    paper_project(pr, w, w->u);
+    paper_F(pr, w, w->u, w->Fu);
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        const double *t = w->tdir + 3 * k;
+        double Fw[3];
+        for (int j = 0; j < 3; j++) Fw[j] = w->u[2 * k] * c->n[j] + w->u[2 * k + 1] * t[j];
+        c->p[0] = dot3(Fw, c->n);
+        c->p[1] = dot3(Fw, c->t1);
+        c->p[2] = dot3(Fw, c->t2);
+    }
+    res->iterations = it;
+    res->outer = outer;
+    res->residual = resid;
+    work_terms(pr, w, res);
+    return conv ? 0 : 1;
+}
+
+/* relative displacement of A's point w.r.t. B's along e for increments dd */
+static double rel_inc(const ccp_problem *pr, const double *dd, const dda_contact *c, const double *e)
+{
+    const double *da = dd + 6 * c->a;
+    double t[3], ya, yb;
+    cross3(da + 3, c->ra, t);
+    ya = dot3(e, da) + dot3(e, t);
+    if (c->b >= 0) {
+        const double *db = dd + 6 * c->b;
+        cross3(db + 3, c->rb, t);
+        yb = dot3(e, db) + dot3(e, t);
+    } else {
+        yb = pr->wall_vel ? pr->dt * dot3(e, pr->wall_vel + 3 * (-1 - c->b)) : 0.0;
+    }
+    return ya - yb;
+}
+
+int ccp_project(ccp_problem *pr, double *dd, double tol_pos, int max_iter)
+{
+    /* mass-weighted projection: dd += M^-1 J^T lambda, lambda >= 0, so that
+     * g0 + J dd >= 0 (Gauss-Seidel on the normal rows only) */
+    int it = 0, any = 0;
+    for (int k = 0; k < pr->nc; k++) {
+        dda_contact *c = &pr->c[k];
+        if (c->g0 + rel_inc(pr, dd, c, c->n) < -tol_pos) any = 1;
+        c->Wn = delassus(pr, c, c->n) / pr->h; /* M^-1 part only */
+    }
+    if (!any)
+        return 0;
+    double *save = pr->v;
+    pr->v = dd; /* apply_force acts on pr->v with factor h: use h = 1 */
+    double hsave = pr->h;
+    pr->h = 1.0;
+    for (it = 1; it <= max_iter; it++) {
+        double worst = 0;
+        for (int k = 0; k < pr->nc; k++) {
+            dda_contact *c = &pr->c[k];
+            double g = c->g0 + rel_inc(pr, dd, c, c->n);
+            if (g >= 0 || !(c->Wn > 0))
+                continue;
+            double lam = -g / c->Wn;
+            double F[3] = {lam * c->n[0], lam * c->n[1], lam * c->n[2]};
+            apply_force(pr, c, F);
+            if (-g > worst) worst = -g;
+        }
+        if (worst <= tol_pos)
+            break;
+    }
+    pr->v = save;
+    pr->h = hsave;
+    return it;
+}
+
+int ccp_store_cache(const ccp_problem *pr, dda_cache *cache, int cap)
+{
+    int n = 0;
+    for (int k = 0; k < pr->nc && n < cap; k++) {
+        const dda_contact *c = &pr->c[k];
+        if (!(c->p[0] > 0))
+            continue;
+        dda_cache *e = &cache[n++];
+        e->a = c->a;
+        e->b = c->b;
+        for (int j = 0; j < 3; j++) {
+            e->mid[j] = 0.5 * (c->pa[j] + c->pb[j]);
+            e->n[j] = c->n[j];
+        }
+        world_force(c, c->p, e->p);
+    }
+    return n;
+}

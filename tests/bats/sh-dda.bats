@@ -1,0 +1,102 @@
+#!/usr/bin/env bats
+# sh-dda: usage, bad input, failure with a valid partial trajectory,
+# bit-identical restart, the same result at any --threads, and the paper's
+# Sec. 5.2 pipeline (shortened).
+load helpers
+
+# two unit-sphere grains flying at each other in a box (the paper's 5.2)
+make_scene() {
+    "$SH_BIN/sh-fit" -q -N 8 "$G20001" "$G20002" -o g.h5
+    printf '%s\n' '-1 0 0 1 0 0 0 1 0 0' '1 0 0 1 0 0 0 -1 0 0' > pos.tsv
+    "$SH_BIN/sh-pack" -q g.h5 --positions pos.tsv --unit-sphere --orient identity \
+        --wall-box 4.4,2.6,2.6 --dt 0.001 --steps "${1:-200}" -o scene.h5
+}
+
+h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
+    "$PYTHON" -c "import h5py, numpy as np; f = h5py.File('$1', 'r'); print($2)"
+}
+
+@test "sh-dda --help and --version" {
+    run "$SH_BIN/sh-dda" --help
+    assert_success
+    assert_output --partial "Usage: sh-dda"
+    assert_output --partial "--restart"
+    run "$SH_BIN/sh-dda" --version
+    assert_success
+    assert_output --partial "sh-dda (shdda)"
+}
+
+@test "sh-dda: bad option and missing operands are usage errors (exit 2)" {
+    run "$SH_BIN/sh-dda" --no-such-option x.h5 -o t.h5
+    assert_failure 2
+    run "$SH_BIN/sh-dda" -o t.h5
+    assert_failure 2
+    run "$SH_BIN/sh-dda" --solver magic x.h5 -o t.h5
+    assert_failure 2
+    assert_output --partial "unknown solver"
+}
+
+@test "sh-dda: missing and corrupt scene files: exit 1, message names the file, no output" {
+    run "$SH_BIN/sh-dda" nope.h5 -o t.h5
+    assert_failure 1
+    assert_output --partial "nope.h5"
+    head -c 3000 /dev/urandom > junk.h5
+    run "$SH_BIN/sh-dda" junk.h5 -o t.h5
+    assert_failure 1
+    assert_output --partial "junk.h5"
+    [ ! -e t.h5 ]
+}
+
+@test "sh-dda: runs a scene, refuses to overwrite, overwrites with --force" {
+    make_scene 100
+    run "$SH_BIN/sh-dda" -q scene.h5 -o t.h5
+    assert_success
+    [ "$(h5val t.h5 "f.attrs['status'].decode() if isinstance(f.attrs['status'], bytes) else f.attrs['status']")" = complete ]
+    [ "$(h5val t.h5 "int(f['frames/step'][-1])")" = 100 ]
+    run "$SH_BIN/sh-dda" -q scene.h5 -o t.h5
+    assert_failure 1
+    assert_output --partial "exists"
+    run "$SH_BIN/sh-dda" -q --force scene.h5 -o t.h5
+    assert_success
+}
+
+@test "sh-dda: a time step too large stops with exit 1 and keeps the trajectory so far" {
+    make_scene 100
+    run "$SH_BIN/sh-dda" -q scene.h5 --dt 0.5 -o t.h5
+    assert_failure 1
+    assert_output --partial "too large"
+    [ -f t.h5 ]
+    run h5val t.h5 "f.attrs['status']"
+    assert_output --partial "too large"
+    [ "$(h5val t.h5 "len(f['frames/step'])")" -ge 1 ]
+}
+
+@test "sh-dda: --restart from a checkpoint is bit-identical to a straight run" {
+    make_scene 600
+    "$SH_BIN/sh-dda" -q scene.h5 --output-every 50 -o straight.h5
+    "$SH_BIN/sh-dda" -q scene.h5 --steps 300 --checkpoint ck.h5 -o first.h5
+    "$SH_BIN/sh-dda" -q scene.h5 --restart ck.h5 --output-every 50 -o second.h5
+    run h5val straight.h5 "f['frames/pos'][-1].tobytes().hex()"
+    a=$output
+    run h5val second.h5 "f['frames/pos'][-1].tobytes().hex()"
+    [ "$a" = "$output" ]
+    run h5val second.h5 "int(f['frames/step'][-1])"
+    assert_output 600
+}
+
+@test "sh-dda: the same trajectory at 1 and 2 threads" {
+    make_scene 400
+    "$SH_BIN/sh-dda" -q scene.h5 --threads 1 -o t1.h5
+    "$SH_BIN/sh-dda" -q scene.h5 --threads 2 -o t2.h5
+    run h5val t1.h5 "f['frames/pos'][...].tobytes().hex()[:4000] + str(f['frames/quat'][-1])"
+    a=$output
+    run h5val t2.h5 "f['frames/pos'][...].tobytes().hex()[:4000] + str(f['frames/quat'][-1])"
+    [ "$a" = "$output" ]
+}
+
+@test "pipelines/paper-5.2-two-grains.sh runs (200 steps) and reports beside the paper" {
+    run "$REPO_ROOT/pipelines/paper-5.2-two-grains.sh" out 200
+    assert_success
+    assert_output --partial "| grains touch | ~300 |"
+    [ -f out/report.md ]
+}
