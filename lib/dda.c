@@ -639,13 +639,14 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     for (int k = 0; k < nb; k++)
         if (!isfinite(s->pos[3 * k]) || !isfinite(s->vel[3 * k]))
             return sh_status_set(st, SH_EINVAL, "step %ld: body %d: state became non-finite", s->step, k);
-    /* a solver stopped by its iteration cap close to the tolerance is
-     * accepted (the step is taken; stats show the residual); one that is
-     * far from it (1000 x tol) fails the step */
-    if (rc_solve && res.residual > 1e3 * pr.tol)
+    /* a solver stopped by its iteration cap is accepted while its residual
+     * is below 1e-6 of the smallest grain radius per step (the step is
+     * taken; stats show the residual); beyond that the step fails */
+    if (rc_solve && res.residual * dt > 1e-6 * m->size_min)
         return sh_status_set(st, SH_ENOCONV,
-                             "step %ld: contact solver did not converge in %d iterations (residual %.3g m/s > tol %.3g m/s)",
-                             s->step, res.iterations, res.residual, m->tol / dt);
+                             "step %ld: contact solver did not converge in %d iterations (residual %.3g m per "
+                             "step, more than 1e-6 of the smallest grain radius %.3g m)",
+                             s->step, res.iterations, res.residual * dt, m->size_min);
     return SH_OK;
 }
 

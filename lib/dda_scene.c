@@ -17,7 +17,7 @@ void sh_dda_opts_default(sh_dda_opts *o)
     o->d_contact = NAN;
     o->d_overlap = NAN;
     o->tol = NAN;
-    o->max_iter = 5000;
+    o->max_iter = 1000;
     o->max_contacts = 0;
     o->nthreads = 1;
     o->overlap_k = 0.4;
@@ -99,7 +99,7 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
     m->has_gravity = run->has_gravity;
     for (int k = 0; k < 3; k++)
         m->g[k] = run->has_gravity ? run->gravity[k] : 0.0;
-    m->max_iter = o->max_iter > 0 ? o->max_iter : 5000;
+    m->max_iter = o->max_iter > 0 ? o->max_iter : 1000;
     m->pair_cache = !o->no_pair_cache;
     m->nthreads = o->nthreads > 0 ? o->nthreads : 1;
     m->correct_overlap = o->correct_overlap;

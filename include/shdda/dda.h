@@ -61,7 +61,7 @@ typedef struct sh_dda_opts {
                                NAN: 1e-3 x smallest grain radius */
     double tol;             /* contact solver residual, m; NAN: 1e-9 x
                                smallest grain radius */
-    int max_iter;           /* contact solver iteration cap (default 5000) */
+    int max_iter;           /* contact solver iteration cap (default 1000) */
     int max_contacts;       /* capacity for contacts (default 64 per body) */
     int nthreads;           /* narrow phase threads (default 1) */
     int paper_simplex;      /* 1: mass properties by the paper's simplex
@@ -113,10 +113,10 @@ void sh_dda_ws_free(sh_dda_ws *w);
 /* One time step.  stats filled.  Returns SH_OK; SH_EINVAL when the state
  * became non-finite or the step is too large for the scene (message names
  * the body and value; the state is left at the start of the step);
- * SH_ENOCONV when the contact solver stopped at its iteration cap more than
- * 1000 x its tolerance away from a solution (the step is taken, with the best
- * forces found; a cap reached closer than that is accepted and shows in the
- * statistics). */
+ * SH_ENOCONV when the contact solver stopped at its iteration cap with a
+ * residual above 1e-6 of the smallest grain radius per step (the step is
+ * taken, with the best forces found; a cap reached below that is accepted and
+ * shows in the statistics). */
 int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
                 sh_step_stats *stats, sh_status *st);
 
