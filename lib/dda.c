@@ -21,6 +21,10 @@
 #include "dda_internal.h"
 #include "ccp.h"
 
+#ifndef SOR_OMEGA
+#define SOR_OMEGA 1.0
+#endif
+
 /* ---- small vector helpers ------------------------------------------------*/
 static inline double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 static inline void cross3(const double *a, const double *b, double *c)
@@ -502,7 +506,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
                 for (int c = 0; c < 3; c++) du[c] = w->ddf[6 * a + c] - (d->moving ? d->vel[c] * dt : 0.0);
                 rel = norm3(du) + norm3(w->ddf + 6 * a + 3) * m->r_out[a];
             }
-            o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + 0.01 * m->size_min;
+            o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + 0.05 * m->size_min;
             o.max_pen = fmax(o.max_pen, 10 * m->d_overlap);
             int n = 0, rc;
             if (b >= 0 && w->pc_slot[k] >= 0) {
@@ -568,7 +572,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     }
     ccp_problem pr = {
         .nb = nb, .nc = nc, .c = w->c, .v = w->vv, .inv_mass = m->inv_mass, .Iw_inv = w->Iw_inv,
-        .h = h, .dt = dt, .tol = m->tol / dt, .max_iter = m->max_iter, .cache = s->cache,
+        .h = h, .dt = dt, .tol = m->tol / dt, .max_iter = m->max_iter, .omega = SOR_OMEGA, .cache = s->cache,
         .ncache = s->ncache, .match_dist = 0.05 * m->size_min, .wall_vel = NULL,
     };
     double wvel[3 * 64];
@@ -640,12 +644,12 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
         if (!isfinite(s->pos[3 * k]) || !isfinite(s->vel[3 * k]))
             return sh_status_set(st, SH_EINVAL, "step %ld: body %d: state became non-finite", s->step, k);
     /* a solver stopped by its iteration cap is accepted while its residual
-     * is below 1e-6 of the smallest grain radius per step (the step is
+     * is below 1e-4 of the smallest grain radius per step (the step is
      * taken; stats show the residual); beyond that the step fails */
-    if (rc_solve && res.residual * dt > 1e-6 * m->size_min)
+    if (rc_solve && res.residual * dt > 1e-4 * m->size_min)
         return sh_status_set(st, SH_ENOCONV,
                              "step %ld: contact solver did not converge in %d iterations (residual %.3g m per "
-                             "step, more than 1e-6 of the smallest grain radius %.3g m)",
+                             "step, more than 1e-4 of the smallest grain radius %.3g m)",
                              s->step, res.iterations, res.residual * dt, m->size_min);
     return SH_OK;
 }

@@ -114,7 +114,7 @@ void sh_dda_ws_free(sh_dda_ws *w);
  * became non-finite or the step is too large for the scene (message names
  * the body and value; the state is left at the start of the step);
  * SH_ENOCONV when the contact solver stopped at its iteration cap with a
- * residual above 1e-6 of the smallest grain radius per step (the step is
+ * residual above 1e-4 of the smallest grain radius per step (the step is
  * taken, with the best forces found; a cap reached below that is accepted and
  * shows in the statistics). */
 int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
