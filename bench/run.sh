@@ -28,4 +28,6 @@ for x in "$b"/bench/bench_*; do
 done
 cat "$out"
 echo "bench: results in $out" >&2
+# speed-against-error pictures from the same run
+/usr/bin/python3 python/sh_bench_plots.py "$out" "$b/bench" >&2 || rc=1
 exit $rc

@@ -232,7 +232,7 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
             if (!(c->Wn > 0))
                 continue;
             double gn = c->bias + rel_disp(pr, c, c->n);
-            double pn = c->p[0] - gn / c->Wn;
+            double pn = c->p[0] - pr->omega * gn / c->Wn;
             if (pn < 0) pn = 0;
             double dpn = pn - c->p[0];
             double r = fabs(dpn) * c->Wn;

@@ -34,6 +34,8 @@ typedef struct ccp_problem {
     double dt;                  /* s (work terms) */
     double tol;                 /* residual tolerance, m/s */
     int max_iter;
+    double omega;               /* over-relaxation of the normal update
+                                   (1 = plain Gauss-Seidel) */
     const dda_cache *cache;     /* previous step's forces (warm start) */
     int ncache;
     double match_dist;          /* m: a cached force is reused within this */

@@ -39,3 +39,11 @@ PTS
 sh-contact "$out/grain20001.h5" "$out/points.tsv" -o "$out/closest.tsv" --force
 sh-contact --global "$out/grain20001.h5" - < "$out/points.tsv" > "$out/closest-global.tsv"
 grep -h '^| ' "$out/report-20076.txt"
+# iteration histograms as pictures (like the paper's Figs. 24-25)
+for g in 20076 20001; do
+    sed '1s/^# *//' "$out/hist-$g.tsv" > "$out/hist-$g.plot.tsv"
+    /usr/bin/python3 "$root/python/sh_render.py" lines "$out/hist-$g.plot.tsv" "$out/hist-$g.png" \
+        --xlabel "iterations" --ylabel "number of queries" \
+        --title "Sec. 5.1 closest-point iterations, grain $g" ||
+        echo "paper-5.1-closest-points.sh: histogram picture for $g failed" >&2
+done

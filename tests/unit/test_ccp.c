@@ -135,7 +135,7 @@ static int solve(prob *p, int paper, double h, double *v_out, ccp_result *res)
     static double v[6 * NB];
     memcpy(v, p->vf, sizeof v);
     ccp_problem pr = {.nb = NB, .nc = NC, .c = p->c, .v = v, .inv_mass = p->inv_mass,
-                      .Iw_inv = p->Iw_inv, .h = h, .dt = 1e-3, .tol = 1e-13, .max_iter = 200000,
+                      .Iw_inv = p->Iw_inv, .h = h, .dt = 1e-3, .tol = 1e-13, .max_iter = 200000, .omega = 1.0,
                       .cache = NULL, .ncache = 0, .match_dist = 0, .wall_vel = NULL};
     ccp_ws *w = ccp_ws_alloc(NC, NB);
     int rc = paper ? ccp_solve_paper(&pr, w, res) : ccp_solve_cone(&pr, w, res);
