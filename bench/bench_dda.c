@@ -4,7 +4,7 @@
  * same run.  Grains start on a lattice (spacing 2 m, grains of radius 0.95 m: no overlap; the lowest layer 2 cm above the floor) and fall;
  * the first STEPS steps are timed.
  *
- *   bench_dda [N1,N2,...] [STEPS] [THREADS]     (default 10,100,1000 300 2)
+ *   bench_dda [N1,N2,...] [STEPS] [THREADS]     (default 10,100,1000 1000 2)
  */
 #include <math.h>
 #include <stdio.h>
@@ -73,7 +73,7 @@ int main(int argc, char **argv)
         for (char *p = strtok(argv[1], ","); p && nn < 8; p = strtok(NULL, ","))
             ns[nn++] = atoi(p);
     }
-    int steps = argc > 2 ? atoi(argv[2]) : 300;
+    int steps = argc > 2 ? atoi(argv[2]) : 1000;
     int threads = argc > 3 ? atoi(argv[3]) : 2;
     sh_init();
     sh_shape *shapes[8];
