@@ -10,6 +10,7 @@
 #include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
+#include "h5util.h"
 #include "shdda/io.h"
 #include "shdda/shape.h"
 #include "shdda/status.h"
@@ -38,44 +39,9 @@ static const char MASS_DESC[] =
 
 /* ---- small helpers -------------------------------------------------------*/
 
-static void close_id(hid_t *id, herr_t (*fn)(hid_t))
-{
-    if (*id >= 0)
-        fn(*id);
-    *id = -1;
-}
 
-/* Innermost HDF5 error description (call right after the failing call). */
-static herr_t walk_cb(unsigned n, const H5E_error2_t *e, void *data)
-{
-    if (n == 0 && e && e->desc)
-        snprintf((char *)data, 200, "%s", e->desc);
-    return 0;
-}
 
-static void h5_reason(char *buf, size_t len)
-{
-    char inner[200] = ""; /* UPWARD: entry 0 is where the error arose */
-    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, walk_cb, inner);
-    snprintf(buf, len, "%s", inner[0] ? inner : "unknown error");
-}
 
-static int write_str_attr(hid_t obj, const char *name, const char *val)
-{
-    hid_t t = -1, sp = -1, a = -1;
-    int ok = 0;
-    const char *v = val ? val : "";
-    if ((t = H5Tcopy(H5T_C_S1)) >= 0 && H5Tset_size(t, H5T_VARIABLE) >= 0 &&
-        H5Tset_cset(t, H5T_CSET_UTF8) >= 0 &&
-        (sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, t, &v) >= 0)
-        ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    return ok ? 0 : -1;
-}
 
 static int write_int_attr(hid_t obj, const char *name, int val)
 {
@@ -86,8 +52,8 @@ static int write_int_attr(hid_t obj, const char *name, int val)
                         H5P_DEFAULT)) >= 0 &&
         H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
         ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -104,23 +70,12 @@ static int write_dset(hid_t loc, const char *name, int rank,
                         H5P_DEFAULT)) >= 0 &&
         H5Dwrite(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0)
         ok = 1;
-    close_id(&d, H5Dclose);
-    close_id(&pl, H5Pclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&d, H5Dclose);
+    h5u_close_id(&pl, H5Pclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
-static hid_t make_group(hid_t loc, const char *name)
-{
-    hid_t pl = H5Pcreate(H5P_GROUP_CREATE);
-    if (pl < 0)
-        return -1;
-    hid_t g = -1;
-    if (H5Pset_obj_track_times(pl, 0) >= 0)
-        g = H5Gcreate2(loc, name, H5P_DEFAULT, pl, H5P_DEFAULT);
-    H5Pclose(pl);
-    return g;
-}
 
 /* Read a string attribute (fixed or variable length, scalar or one
  * element) into a malloc'ed string.  Returns 1 if read, 0 if absent, -1 on
@@ -182,10 +137,10 @@ static int read_str_attr(hid_t obj, const char *name, char **out, char *why,
     }
     rc = 1;
 done:
-    close_id(&mt, H5Tclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&mt, H5Tclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -222,9 +177,9 @@ static int read_int_attr(hid_t obj, const char *name, long long *v, char *why,
     }
     rc = 1;
 done:
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -258,7 +213,7 @@ static int open_file(const char *path, hid_t *fid, sh_status *st)
     *fid = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
     if (*fid < 0) {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         if (has_hdf5_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",
@@ -329,7 +284,7 @@ static char *make_history(const sh_provenance *prov)
 static int write_mass(hid_t g, const sh_mass *m)
 {
     hsize_t d3 = 3, d33[2] = {3, 3}, d10 = 10, d6 = 6;
-    if (write_str_attr(g, "description", MASS_DESC) < 0 ||
+    if (h5u_write_str_attr(g, "description", MASS_DESC) < 0 ||
         write_dset(g, "volume", 0, NULL, &m->volume) < 0 ||
         write_dset(g, "centroid", 1, &d3, m->centroid) < 0 ||
         write_dset(g, "inertia", 2, d33, m->inertia) < 0 ||
@@ -350,19 +305,19 @@ static int write_one_shape(hid_t gshapes, int i, const sh_shape *s)
 {
     char nm[32];
     snprintf(nm, sizeof nm, "%d", i);
-    hid_t g = make_group(gshapes, nm), gm = -1;
+    hid_t g = h5u_make_group(gshapes, nm), gm = -1;
     int ok = 0;
     hsize_t dims[2] = {3, (hsize_t)s->nc};
     if (g >= 0 && write_int_attr(g, "degree", s->N) >= 0 &&
-        write_str_attr(g, "name", s->name) >= 0 &&
-        write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
-        write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
+        h5u_write_str_attr(g, "name", s->name) >= 0 &&
+        h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
+        h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
         write_dset(g, "coef", 2, dims, s->coef) >= 0 &&
         write_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
-        (gm = make_group(g, "mass")) >= 0 && write_mass(gm, &s->mass) >= 0)
+        (gm = h5u_make_group(g, "mass")) >= 0 && write_mass(gm, &s->mass) >= 0)
         ok = 1;
-    close_id(&gm, H5Gclose);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&gm, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     return ok ? 0 : -1;
 }
 
@@ -434,7 +389,7 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
             if (access(tmp, F_OK) == 0)
                 continue; /* raced with another writer: next name */
             char dir[4096], why[200];
-            h5_reason(why, sizeof why);
+            h5u_reason(why, sizeof why);
             dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
@@ -456,26 +411,26 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
     char creator[64];
     snprintf(creator, sizeof creator, "shdda %s", sh_version());
     const char *stage = "root attributes";
-    if (write_str_attr(fid, "format", FORMAT_SHAPE) < 0 ||
+    if (h5u_write_str_attr(fid, "format", FORMAT_SHAPE) < 0 ||
         write_int_attr(fid, "format_version", FORMAT_VERSION) < 0 ||
-        write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
-        write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
-        write_str_attr(fid, "coef_chart2", CHART2_DESC) < 0 ||
-        write_str_attr(fid, "length_unit", unit) < 0 ||
-        write_str_attr(fid, "history", hist) < 0 ||
-        write_str_attr(fid, "creator", creator) < 0 ||
-        write_str_attr(fid, "inputs",
+        h5u_write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
+        h5u_write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
+        h5u_write_str_attr(fid, "coef_chart2", CHART2_DESC) < 0 ||
+        h5u_write_str_attr(fid, "length_unit", unit) < 0 ||
+        h5u_write_str_attr(fid, "history", hist) < 0 ||
+        h5u_write_str_attr(fid, "creator", creator) < 0 ||
+        h5u_write_str_attr(fid, "inputs",
                        prov && prov->inputs ? prov->inputs : "") < 0)
         goto fail;
     stage = "group /shapes";
-    if ((gsh = make_group(fid, "shapes")) < 0)
+    if ((gsh = h5u_make_group(fid, "shapes")) < 0)
         goto fail;
     for (int i = 0; i < n; i++)
         if (write_one_shape(gsh, i, shapes[i]) < 0) {
             stage = "a shape";
             goto fail;
         }
-    close_id(&gsh, H5Gclose);
+    h5u_close_id(&gsh, H5Gclose);
     stage = "the file (closing)";
     {
         herr_t e = H5Fclose(fid);
@@ -497,8 +452,8 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
     return SH_OK;
 fail: {
         char why[200];
-        h5_reason(why, sizeof why);
-        close_id(&gsh, H5Gclose);
+        h5u_reason(why, sizeof why);
+        h5u_close_id(&gsh, H5Gclose);
         if (fid >= 0) {
             H5Fclose(fid);
             fid = -1;
@@ -586,7 +541,7 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
     }
     if (H5Dread(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT,
                 s->coef) < 0) {
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         rc = sh_status_set(st, SH_EFORMAT,
                            "%s: /shapes/%s/coef cannot be read (HDF5: %s)",
                            path, nm, why);
@@ -642,10 +597,10 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
     }
 done:
     free(str);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&d, H5Dclose);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&d, H5Dclose);
+    h5u_close_id(&g, H5Gclose);
     if (rc != SH_OK)
         sh_shape_free(s);
     else
@@ -724,7 +679,7 @@ int sh_h5_read_shapes(const char *path, sh_shape ***shapes, int *n,
     rc = SH_OK;
 done:
     free(unit);
-    close_id(&gsh, H5Gclose);
+    h5u_close_id(&gsh, H5Gclose);
     if (H5Fclose(fid) < 0 && rc == SH_OK)
         rc = sh_status_set(st, SH_EIO, "%s: error closing the file", path);
     if (rc != SH_OK) {

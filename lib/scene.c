@@ -10,6 +10,7 @@
 #include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
+#include "h5util.h"
 #include "shdda/scene.h"
 
 static const char SH_CONVENTION[] =
@@ -876,43 +877,9 @@ void sh_scene_bbox(const sh_scene *sc, int walls, double bb[6])
 
 /* ---- HDF5 helpers (same conventions as lib/h5shape.c) ---------------------*/
 
-static void close_id(hid_t *id, herr_t (*fn)(hid_t))
-{
-    if (*id >= 0)
-        fn(*id);
-    *id = -1;
-}
 
-static herr_t walk_cb(unsigned n, const H5E_error2_t *e, void *data)
-{
-    if (n == 0 && e && e->desc)
-        snprintf((char *)data, 200, "%s", e->desc);
-    return 0;
-}
 
-static void h5_reason(char *buf, size_t len)
-{
-    char inner[200] = "";
-    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, walk_cb, inner);
-    snprintf(buf, len, "%s", inner[0] ? inner : "unknown error");
-}
 
-static int write_str_attr(hid_t obj, const char *name, const char *val)
-{
-    hid_t t = -1, sp = -1, a = -1;
-    int ok = 0;
-    const char *v = val ? val : "";
-    if ((t = H5Tcopy(H5T_C_S1)) >= 0 && H5Tset_size(t, H5T_VARIABLE) >= 0 &&
-        H5Tset_cset(t, H5T_CSET_UTF8) >= 0 &&
-        (sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, t, &v) >= 0)
-        ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    return ok ? 0 : -1;
-}
 
 static int write_int_attr(hid_t obj, const char *name, long long val)
 {
@@ -923,8 +890,8 @@ static int write_int_attr(hid_t obj, const char *name, long long val)
                         H5P_DEFAULT)) >= 0 &&
         H5Awrite(a, H5T_NATIVE_LLONG, &val) >= 0)
         ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -937,8 +904,8 @@ static int write_int32_attr(hid_t obj, const char *name, int val)
                         H5P_DEFAULT)) >= 0 &&
         H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
         ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -954,8 +921,8 @@ static int write_dbl_attr(hid_t obj, const char *name, int n, const double *v)
                         H5P_DEFAULT)) >= 0 &&
         H5Awrite(a, H5T_NATIVE_DOUBLE, v) >= 0)
         ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -972,9 +939,9 @@ static int write_dset_t(hid_t loc, const char *name, int rank,
             0 &&
         H5Dwrite(d, mtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0)
         ok = 1;
-    close_id(&d, H5Dclose);
-    close_id(&pl, H5Pclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&d, H5Dclose);
+    h5u_close_id(&pl, H5Pclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -1002,21 +969,10 @@ static int write_sdset(hid_t loc, const char *name, int n,
     if ((t = H5Tcopy(H5T_C_S1)) >= 0 && H5Tset_size(t, H5T_VARIABLE) >= 0 &&
         H5Tset_cset(t, H5T_CSET_UTF8) >= 0)
         ok = write_dset_t(loc, name, 1, &dim, t, t, s);
-    close_id(&t, H5Tclose);
+    h5u_close_id(&t, H5Tclose);
     return ok;
 }
 
-static hid_t make_group(hid_t loc, const char *name)
-{
-    hid_t pl = H5Pcreate(H5P_GROUP_CREATE);
-    if (pl < 0)
-        return -1;
-    hid_t g = -1;
-    if (H5Pset_obj_track_times(pl, 0) >= 0)
-        g = H5Gcreate2(loc, name, H5P_DEFAULT, pl, H5P_DEFAULT);
-    H5Pclose(pl);
-    return g;
-}
 
 static int read_str_attr(hid_t obj, const char *name, char **out, char *why,
                          size_t whylen)
@@ -1074,10 +1030,10 @@ static int read_str_attr(hid_t obj, const char *name, char **out, char *why,
     }
     rc = 1;
 done:
-    close_id(&mt, H5Tclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&mt, H5Tclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -1117,9 +1073,9 @@ static int read_num_attr(hid_t obj, const char *name, int count, double *v,
     }
     rc = 1;
 done:
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -1197,18 +1153,18 @@ static int write_shape_group(hid_t gsh, int i, const sh_shape *s)
 {
     char nm[32];
     snprintf(nm, sizeof nm, "%d", i);
-    hid_t g = make_group(gsh, nm), gm = -1;
+    hid_t g = h5u_make_group(gsh, nm), gm = -1;
     int ok = 0;
     hsize_t dims[2] = {3, (hsize_t)s->nc}, d3 = 3, d33[2] = {3, 3}, d6 = 6;
     const sh_mass *m = &s->mass;
     if (g >= 0 && write_int32_attr(g, "degree", s->N) >= 0 &&
-        write_str_attr(g, "name", s->name) >= 0 &&
-        write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
-        write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
+        h5u_write_str_attr(g, "name", s->name) >= 0 &&
+        h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
+        h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
         write_dset(g, "coef", 2, dims, s->coef) >= 0 &&
         write_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
-        (gm = make_group(g, "mass")) >= 0 &&
-        write_str_attr(gm, "description",
+        (gm = h5u_make_group(g, "mass")) >= 0 &&
+        h5u_write_str_attr(gm, "description",
                        "unit density, body frame, shape length unit; "
                        "informational, recomputed from coef on reading") >= 0 &&
         write_dset(gm, "volume", 0, NULL, &m->volume) >= 0 &&
@@ -1220,8 +1176,8 @@ static int write_shape_group(hid_t gsh, int i, const sh_shape *s)
         write_dset(gm, "r_max", 0, NULL, &m->r_max) >= 0 &&
         write_dset(gm, "esd", 0, NULL, &m->esd) >= 0)
         ok = 1;
-    close_id(&gm, H5Gclose);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&gm, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     return ok ? 0 : -1;
 }
 
@@ -1251,17 +1207,17 @@ static int write_contents(hid_t fid, const sh_scene *sc)
     if (!iv || !dv || !sv)
         goto done;
     /* shapes */
-    if ((g = make_group(fid, "shapes")) < 0)
+    if ((g = h5u_make_group(fid, "shapes")) < 0)
         goto done;
     for (int i = 0; i < sc->n_shapes; i++)
         if (write_shape_group(g, i, sc->shapes[i]) < 0)
             goto done;
-    close_id(&g, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     /* materials */
     if ((n = sc->n_materials) > 0) {
         hsize_t dn = (hsize_t)n;
-        if ((g = make_group(fid, "materials")) < 0 ||
-            write_str_attr(g, "contact_rule", CONTACT_RULE) < 0)
+        if ((g = h5u_make_group(fid, "materials")) < 0 ||
+            h5u_write_str_attr(g, "contact_rule", CONTACT_RULE) < 0)
             goto done;
         for (int i = 0; i < n; i++)
             sv[i] = sc->materials[i].name;
@@ -1282,7 +1238,7 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         if (sc->n_pairs > 0) {
             int p = sc->n_pairs;
             hsize_t dp = (hsize_t)p, dp2[2] = {(hsize_t)p, 2};
-            if ((g2 = make_group(g, "pairs")) < 0)
+            if ((g2 = h5u_make_group(g, "pairs")) < 0)
                 goto done;
             for (int i = 0; i < p; i++) {
                 iv[2 * i] = sc->pairs[i].a;
@@ -1298,9 +1254,9 @@ static int write_contents(hid_t fid, const sh_scene *sc)
                 dv[i] = sc->pairs[i].cohesion;
             if (write_dset(g2, "cohesion", 1, &dp, dv) < 0)
                 goto done;
-            close_id(&g2, H5Gclose);
+            h5u_close_id(&g2, H5Gclose);
         }
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* bodies */
     if ((n = sc->n_bodies) > 0) {
@@ -1309,9 +1265,9 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         int okb = 0;
         if (!big3)
             goto done;
-        if ((g = make_group(fid, "bodies")) >= 0 &&
-            write_str_attr(g, "pose", POSE_DESC) >= 0 &&
-            write_str_attr(g, "motion_codes", MOTION_NAMES) >= 0) {
+        if ((g = h5u_make_group(fid, "bodies")) >= 0 &&
+            h5u_write_str_attr(g, "pose", POSE_DESC) >= 0 &&
+            h5u_write_str_attr(g, "motion_codes", MOTION_NAMES) >= 0) {
             okb = 1;
             int *ib = (int *)malloc(sizeof(int) * (size_t)n);
             if (!ib)
@@ -1356,16 +1312,16 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         free(big3);
         if (!okb)
             goto done;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* walls */
     if ((n = sc->n_walls) > 0) {
         hsize_t dn = (hsize_t)n, d3[2] = {(hsize_t)n, 3}, dn1 = (hsize_t)n + 1,
                 dv3[2] = {(hsize_t)nv, 3};
-        if ((g = make_group(fid, "walls")) < 0 ||
-            write_str_attr(g, "convention", WALL_DESC) < 0 ||
-            write_str_attr(g, "kind_codes", "0 plane, 1 polygon") < 0 ||
-            write_str_attr(g, "motion_codes", "1 fixed, 2 prescribed") < 0)
+        if ((g = h5u_make_group(fid, "walls")) < 0 ||
+            h5u_write_str_attr(g, "convention", WALL_DESC) < 0 ||
+            h5u_write_str_attr(g, "kind_codes", "0 plane, 1 polygon") < 0 ||
+            h5u_write_str_attr(g, "motion_codes", "1 fixed, 2 prescribed") < 0)
             goto done;
         const char *inames[4] = {"kind", "material", "motion", "group"};
         for (int f = 0; f < 4; f++) {
@@ -1400,7 +1356,7 @@ static int write_contents(hid_t fid, const sh_scene *sc)
             goto done;
         int ng = sc->n_groups;
         hsize_t dg = (hsize_t)ng;
-        if ((g2 = make_group(g, "groups")) < 0)
+        if ((g2 = h5u_make_group(g, "groups")) < 0)
             goto done;
         for (int i = 0; i < ng; i++)
             sv[i] = sc->groups[i].kind;
@@ -1417,33 +1373,33 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         hsize_t dg2[2] = {dg, 2};
         if (write_idset(g2, "walls", 2, dg2, iv) < 0)
             goto done;
-        close_id(&g2, H5Gclose);
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g2, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* region */
     if (sc->region.kind != SH_REGION_NONE) {
         const sh_region *r = &sc->region;
-        if ((g = make_group(fid, "region")) < 0)
+        if ((g = h5u_make_group(fid, "region")) < 0)
             goto done;
         if (r->kind == SH_REGION_BOX) {
-            if (write_str_attr(g, "kind", "box") < 0 ||
+            if (h5u_write_str_attr(g, "kind", "box") < 0 ||
                 write_dbl_attr(g, "lo", 3, r->lo) < 0 ||
                 write_dbl_attr(g, "hi", 3, r->hi) < 0)
                 goto done;
-        } else if (write_str_attr(g, "kind", "cylinder") < 0 ||
+        } else if (h5u_write_str_attr(g, "kind", "cylinder") < 0 ||
                    write_dbl_attr(g, "centre", 3, r->centre) < 0 ||
                    write_dbl_attr(g, "radius", 0, &r->radius) < 0 ||
                    write_dbl_attr(g, "height", 0, &r->height) < 0)
             goto done;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* run settings */
     if (sc->run.present) {
         const sh_run *r = &sc->run;
-        if ((g = make_group(fid, "run")) < 0 ||
+        if ((g = h5u_make_group(fid, "run")) < 0 ||
             write_dbl_attr(g, "dt", 0, &r->dt) < 0 ||
             write_int_attr(g, "n_steps", r->n_steps) < 0 ||
-            write_str_attr(g, "solver", r->solver) < 0 ||
+            h5u_write_str_attr(g, "solver", r->solver) < 0 ||
             write_dbl_attr(g, "newmark_gamma", 0, &r->newmark_gamma) < 0 ||
             write_dbl_attr(g, "newmark_beta", 0, &r->newmark_beta) < 0)
             goto done;
@@ -1461,12 +1417,12 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         if (!isnan(r->d_overlap) &&
             write_dbl_attr(g, "d_overlap", 0, &r->d_overlap) < 0)
             goto done;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     ok = 1;
 done:
-    close_id(&g2, H5Gclose);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&g2, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     free(iv);
     free(dv);
     free(sv);
@@ -1506,7 +1462,7 @@ int sh_scene_write(const char *path, const sh_scene *sc,
             if (access(tmp, F_OK) == 0)
                 continue;
             char dir[4096], why[200];
-            h5_reason(why, sizeof why);
+            h5u_reason(why, sizeof why);
             dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
@@ -1527,16 +1483,16 @@ int sh_scene_write(const char *path, const sh_scene *sc,
     }
     char creator[64];
     snprintf(creator, sizeof creator, "shdda %s", sh_version());
-    if (write_str_attr(fid, "format", SH_SCENE_FORMAT) < 0 ||
+    if (h5u_write_str_attr(fid, "format", SH_SCENE_FORMAT) < 0 ||
         write_int32_attr(fid, "format_version", SH_SCENE_FORMAT_VERSION) < 0 ||
-        write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
-        write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
-        write_str_attr(fid, "length_unit", "m") < 0 ||
-        write_str_attr(fid, "mass_unit", "kg") < 0 ||
-        write_str_attr(fid, "time_unit", "s") < 0 ||
-        write_str_attr(fid, "history", hist) < 0 ||
-        write_str_attr(fid, "creator", creator) < 0 ||
-        write_str_attr(fid, "inputs",
+        h5u_write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
+        h5u_write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
+        h5u_write_str_attr(fid, "length_unit", "m") < 0 ||
+        h5u_write_str_attr(fid, "mass_unit", "kg") < 0 ||
+        h5u_write_str_attr(fid, "time_unit", "s") < 0 ||
+        h5u_write_str_attr(fid, "history", hist) < 0 ||
+        h5u_write_str_attr(fid, "creator", creator) < 0 ||
+        h5u_write_str_attr(fid, "inputs",
                        prov && prov->inputs ? prov->inputs : "") < 0 ||
         write_contents(fid, sc) < 0)
         goto fail;
@@ -1560,7 +1516,7 @@ int sh_scene_write(const char *path, const sh_scene *sc,
     return SH_OK;
 fail: {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         if (fid >= 0)
             H5Fclose(fid);
         unlink(tmp);
@@ -1627,7 +1583,7 @@ static int read_arr(rctx *c, hid_t g, const char *gname, const char *name,
     if (out && dims[0] > 0 &&
         H5Dread(d, as_int ? H5T_NATIVE_INT : H5T_NATIVE_DOUBLE, H5S_ALL,
                 H5S_ALL, H5P_DEFAULT, out) < 0) {
-        h5_reason(c->why, sizeof c->why);
+        h5u_reason(c->why, sizeof c->why);
         rc = sh_status_set(c->st, SH_EFORMAT,
                            "%s: %s/%s cannot be read (HDF5: %s)", c->path,
                            gname, name, c->why);
@@ -1645,9 +1601,9 @@ static int read_arr(rctx *c, hid_t g, const char *gname, const char *name,
             }
     }
 done:
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&d, H5Dclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&d, H5Dclose);
     return rc;
 }
 
@@ -1663,8 +1619,8 @@ static long arr_rows(hid_t g, const char *name)
         H5Sget_simple_extent_ndims(sp) >= 1 &&
         H5Sget_simple_extent_dims(sp, dims, NULL) >= 1)
         r = (long)dims[0];
-    close_id(&sp, H5Sclose);
-    close_id(&d, H5Dclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&d, H5Dclose);
     return r;
 }
 
@@ -1727,10 +1683,10 @@ static int read_strs(rctx *c, hid_t g, const char *gname, const char *name,
         free(buf);
     }
 done:
-    close_id(&mt, H5Tclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&d, H5Dclose);
+    h5u_close_id(&mt, H5Tclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&d, H5Dclose);
     return rc;
 }
 
@@ -1781,8 +1737,8 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
         if (!bad && H5Dread(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL,
                             H5P_DEFAULT, s->coef) < 0)
             bad = 1;
-        close_id(&sp, H5Sclose);
-        close_id(&d, H5Dclose);
+        h5u_close_id(&sp, H5Sclose);
+        h5u_close_id(&d, H5Dclose);
         if (bad) {
             rc = sh_status_set(c->st, SH_EFORMAT,
                                "%s: %s/coef missing, unreadable or not 3 x %d",
@@ -1832,7 +1788,7 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
     }
 done:
     free(str);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     if (rc)
         sh_shape_free(s);
     else
@@ -1876,7 +1832,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
                 goto done;
             }
         }
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* materials */
     if (H5Lexists(fid, "materials", H5P_DEFAULT) > 0) {
@@ -1964,9 +1920,9 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
             free(iv);
             dv = NULL;
             iv = NULL;
-            close_id(&g2, H5Gclose);
+            h5u_close_id(&g2, H5Gclose);
         }
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* bodies */
     if (H5Lexists(fid, "bodies", H5P_DEFAULT) > 0) {
@@ -2047,7 +2003,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         free(iv);
         dv = NULL;
         iv = NULL;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* walls */
     if (H5Lexists(fid, "walls", H5P_DEFAULT) > 0) {
@@ -2151,7 +2107,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
             free(k16);
             free(d160);
             free(fc);
-            close_id(&g2, H5Gclose);
+            h5u_close_id(&g2, H5Gclose);
             if (rc) {
                 free(groups);
                 goto done;
@@ -2208,7 +2164,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         free(iv);
         dv = NULL;
         iv = NULL;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* region */
     if (H5Lexists(fid, "region", H5P_DEFAULT) > 0) {
@@ -2248,7 +2204,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
                                "attributes", c->path);
             goto done;
         }
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     /* run */
     if (H5Lexists(fid, "run", H5P_DEFAULT) > 0) {
@@ -2296,7 +2252,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
             snprintf(r->solver, sizeof r->solver, "%s", s);
         }
         free(s);
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     goto done;
 fail_r:
@@ -2304,8 +2260,8 @@ fail_r:
     if (!rc)
         rc = SH_EFORMAT;
 done:
-    close_id(&g2, H5Gclose);
-    close_id(&g, H5Gclose);
+    h5u_close_id(&g2, H5Gclose);
+    h5u_close_id(&g, H5Gclose);
     free(dv);
     free(iv);
     free(names);
@@ -2325,7 +2281,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     hid_t fid = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         if (has_hdf5_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",

@@ -20,6 +20,7 @@
 #include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
+#include "h5util.h"
 #include "shdda/io.h"
 #include "shdda/status.h"
 #include "shdda/traj.h"
@@ -36,45 +37,9 @@ static const char UNITS_DESC[] =
 
 /* ---- small HDF5 helpers (same conventions as lib/h5shape.c) --------------*/
 
-static void close_id(hid_t *id, herr_t (*fn)(hid_t))
-{
-    if (*id >= 0)
-        fn(*id);
-    *id = -1;
-}
 
-static herr_t walk_cb(unsigned n, const H5E_error2_t *e, void *data)
-{
-    if (n == 0 && e && e->desc)
-        snprintf((char *)data, 200, "%s", e->desc);
-    return 0;
-}
 
-static void h5_reason(char *buf, size_t len)
-{
-    char inner[200] = "";
-    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, walk_cb, inner);
-    snprintf(buf, len, "%s", inner[0] ? inner : "unknown error");
-}
 
-static int write_str_attr(hid_t obj, const char *name, const char *val)
-{
-    hid_t t = -1, sp = -1, a = -1;
-    int ok = 0;
-    const char *v = val ? val : "";
-    if (H5Aexists(obj, name) > 0 && H5Adelete(obj, name) < 0)
-        return -1;
-    if ((t = H5Tcopy(H5T_C_S1)) >= 0 && H5Tset_size(t, H5T_VARIABLE) >= 0 &&
-        H5Tset_cset(t, H5T_CSET_UTF8) >= 0 &&
-        (sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, t, &v) >= 0)
-        ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    return ok ? 0 : -1;
-}
 
 static int write_int_attr(hid_t obj, const char *name, int val)
 {
@@ -85,22 +50,11 @@ static int write_int_attr(hid_t obj, const char *name, int val)
                         H5P_DEFAULT)) >= 0 &&
         H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
         ok = 1;
-    close_id(&a, H5Aclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
 }
 
-static hid_t make_group(hid_t loc, const char *name)
-{
-    hid_t pl = H5Pcreate(H5P_GROUP_CREATE);
-    if (pl < 0)
-        return -1;
-    hid_t g = -1;
-    if (H5Pset_obj_track_times(pl, 0) >= 0)
-        g = H5Gcreate2(loc, name, H5P_DEFAULT, pl, H5P_DEFAULT);
-    H5Pclose(pl);
-    return g;
-}
 
 /* String attribute into a malloc'ed string: 1 read, 0 absent, -1 error. */
 static int read_str_attr(hid_t obj, const char *name, char **out)
@@ -136,10 +90,10 @@ static int read_str_attr(hid_t obj, const char *name, char **out)
     }
     rc = *out ? 1 : -1;
 done:
-    close_id(&mt, H5Tclose);
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&mt, H5Tclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -156,9 +110,9 @@ static int read_int_attr(hid_t obj, const char *name, long long *v)
         H5Sget_simple_extent_npoints(sp) == 1 &&
         H5Aread(a, H5T_NATIVE_LLONG, v) >= 0)
         rc = 1;
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
-    close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
+    h5u_close_id(&a, H5Aclose);
     return rc;
 }
 
@@ -337,8 +291,8 @@ static int write_rows(sh_traj *t, int k, hsize_t at, hsize_t rows,
         (ms = H5Screate_simple(rank, count, NULL)) >= 0 &&
         H5Dwrite(t->d[k], mem_type(SPEC[k].type), ms, fs, H5P_DEFAULT, buf) >= 0)
         ok = 1;
-    close_id(&ms, H5Sclose);
-    close_id(&fs, H5Sclose);
+    h5u_close_id(&ms, H5Sclose);
+    h5u_close_id(&fs, H5Sclose);
     return ok ? 0 : -1;
 }
 
@@ -369,8 +323,8 @@ static int create_dset(sh_traj *t, hid_t grp, int k)
         H5Pset_chunk(pl, rank, chunk) >= 0)
         d = H5Dcreate2(grp, s->name, file_type(s->type), sp, H5P_DEFAULT, pl,
                        H5P_DEFAULT);
-    close_id(&pl, H5Pclose);
-    close_id(&sp, H5Sclose);
+    h5u_close_id(&pl, H5Pclose);
+    h5u_close_id(&sp, H5Sclose);
     t->d[k] = d;
     return d < 0 ? -1 : 0;
 }
@@ -415,8 +369,8 @@ static void traj_free(sh_traj *t)
     if (!t)
         return;
     for (int k = 0; k < D_COUNT; k++)
-        close_id(&t->d[k], H5Dclose);
-    close_id(&t->fid, H5Fclose);
+        h5u_close_id(&t->d[k], H5Dclose);
+    h5u_close_id(&t->fid, H5Fclose);
     free(t->path);
     free(t->tmp);
     free(t);
@@ -495,7 +449,7 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
             if (access(t->tmp, F_OK) == 0)
                 continue;
             char dir[4096], why[200];
-            h5_reason(why, sizeof why);
+            h5u_reason(why, sizeof why);
             dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
@@ -520,14 +474,14 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
     snprintf(creator, sizeof creator, "shdda %s", sh_version());
     const char *stage = "root attributes";
     hid_t g = -1, sp = -1, pl = -1, d = -1;
-    if (write_str_attr(t->fid, "format", SH_TRAJ_FORMAT) < 0 ||
+    if (h5u_write_str_attr(t->fid, "format", SH_TRAJ_FORMAT) < 0 ||
         write_int_attr(t->fid, "format_version", SH_TRAJ_FORMAT_VERSION) < 0 ||
-        write_str_attr(t->fid, "length_unit", "m") < 0 ||
-        write_str_attr(t->fid, "units", UNITS_DESC) < 0 ||
-        write_str_attr(t->fid, "history", hist) < 0 ||
-        write_str_attr(t->fid, "creator", creator) < 0 ||
-        write_str_attr(t->fid, "scene_source", scene_path ? scene_path : "") < 0 ||
-        write_str_attr(t->fid, "status", "incomplete (being written)") < 0 ||
+        h5u_write_str_attr(t->fid, "length_unit", "m") < 0 ||
+        h5u_write_str_attr(t->fid, "units", UNITS_DESC) < 0 ||
+        h5u_write_str_attr(t->fid, "history", hist) < 0 ||
+        h5u_write_str_attr(t->fid, "creator", creator) < 0 ||
+        h5u_write_str_attr(t->fid, "scene_source", scene_path ? scene_path : "") < 0 ||
+        h5u_write_str_attr(t->fid, "status", "incomplete (being written)") < 0 ||
         write_int_attr(t->fid, "n_bodies", n_bodies) < 0)
         goto fail;
     stage = "/scene_file";
@@ -541,19 +495,19 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
             (n && H5Dwrite(d, H5T_NATIVE_UCHAR, H5S_ALL, H5S_ALL, H5P_DEFAULT,
                            scene) < 0))
             goto fail;
-        close_id(&d, H5Dclose);
-        close_id(&pl, H5Pclose);
-        close_id(&sp, H5Sclose);
+        h5u_close_id(&d, H5Dclose);
+        h5u_close_id(&pl, H5Pclose);
+        h5u_close_id(&sp, H5Sclose);
     }
     stage = "the datasets";
     for (int gi = 0; gi < N_GROUPS; gi++) {
-        if ((g = make_group(t->fid, GROUPS[gi])) < 0)
+        if ((g = h5u_make_group(t->fid, GROUPS[gi])) < 0)
             goto fail;
         for (int k = 0; k < D_COUNT; k++)
             if (strcmp(SPEC[k].group, GROUPS[gi]) == 0 &&
                 create_dset(t, g, k) < 0)
                 goto fail;
-        close_id(&g, H5Gclose);
+        h5u_close_id(&g, H5Gclose);
     }
     free(hist);
     free(scene);
@@ -562,11 +516,11 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
     return SH_OK;
 fail: {
         char why[200];
-        h5_reason(why, sizeof why);
-        close_id(&d, H5Dclose);
-        close_id(&pl, H5Pclose);
-        close_id(&sp, H5Sclose);
-        close_id(&g, H5Gclose);
+        h5u_reason(why, sizeof why);
+        h5u_close_id(&d, H5Dclose);
+        h5u_close_id(&pl, H5Pclose);
+        h5u_close_id(&sp, H5Sclose);
+        h5u_close_id(&g, H5Gclose);
         rc = sh_status_set(st, SH_EIO, "%s: cannot write %s (HDF5: %s)", path,
                            stage, why);
         char *tmp = strdup(t->tmp);
@@ -727,7 +681,7 @@ int sh_traj_append(sh_traj *t, long step, double time, const double *pos,
         if (set_len(t, k, at + rows) < 0 || write_rows(t, k, at, rows,
                                                       fbuf[k]) < 0) {
             char why[200];
-            h5_reason(why, sizeof why);
+            h5u_reason(why, sizeof why);
             rc = sh_status_set(st, SH_EIO,
                                "%s: cannot write frame %ld (%s/%s; HDF5: %s)",
                                path, fr, SPEC[k].group, SPEC[k].name, why);
@@ -759,9 +713,9 @@ int sh_traj_close(sh_traj *t, const char *status_msg, sh_status *st)
         if (set_len(t, k, SPEC[k].per_contact ? t->n_contacts : t->n_frames) < 0)
             goto fail;
     for (int k = 0; k < D_COUNT; k++)
-        close_id(&t->d[k], H5Dclose);
+        h5u_close_id(&t->d[k], H5Dclose);
     stage = "the status attribute";
-    if (write_str_attr(t->fid, "status",
+    if (h5u_write_str_attr(t->fid, "status",
                        status_msg && *status_msg ? status_msg : "complete") < 0)
         goto fail;
     stage = "the file (closing)";
@@ -783,7 +737,7 @@ int sh_traj_close(sh_traj *t, const char *status_msg, sh_status *st)
     return SH_OK;
 fail: {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         rc = sh_status_set(st, SH_EIO, "%s: cannot write %s (HDF5: %s)",
                            t->path, stage, why);
         char *tmp = strdup(t->tmp);
@@ -878,10 +832,10 @@ static hid_t open_checked(hid_t fid, const char *path, const dspec *s, int n,
         else
             *len = dims[0];
     }
-    close_id(&sp, H5Sclose);
-    close_id(&t, H5Tclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&t, H5Tclose);
     if (!ok)
-        close_id(&d, H5Dclose);
+        h5u_close_id(&d, H5Dclose);
     return d;
 }
 
@@ -890,7 +844,7 @@ static int read_all(hid_t d, int type, void *buf, const char *path,
 {
     if (H5Dread(d, mem_type(type), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0) {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         return sh_status_set(st, SH_EFORMAT,
                              "%s: /%s/%s cannot be read (HDF5: %s)", path,
                              s->group, s->name, why);
@@ -911,7 +865,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
     hid_t fid = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) {
         char why[200];
-        h5_reason(why, sizeof why);
+        h5u_reason(why, sizeof why);
         if (has_hdf5_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",
@@ -1239,10 +1193,10 @@ done_tmp:
 done:
     free(str);
     for (int k = 0; k < D_COUNT; k++)
-        close_id(&dd[k], H5Dclose);
-    close_id(&sp, H5Sclose);
-    close_id(&ty, H5Tclose);
-    close_id(&ds, H5Dclose);
+        h5u_close_id(&dd[k], H5Dclose);
+    h5u_close_id(&sp, H5Sclose);
+    h5u_close_id(&ty, H5Tclose);
+    h5u_close_id(&ds, H5Dclose);
     H5Fclose(fid);
     if (rc != SH_OK) {
         sh_traj_data_free(D);
