@@ -24,7 +24,12 @@ endif
 
 PKGS      := gsl hdf5
 PKG_CFLAGS := $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
-PKG_LIBS   := $(shell pkg-config --libs $(PKGS) 2>/dev/null)
+# GSL's own reference CBLAS (-lgslcblas) is dropped and -lblas is linked
+# first (kept even if unused): libgsl.so itself needs libgslcblas, and the
+# dynamic loader resolves cblas_* in load order, so the system BLAS must load
+# before libgsl or every cblas_* call (ours and GSL's) lands in the slow
+# reference CBLAS.  Debian's libblas (OpenBLAS or Netlib) exports CBLAS.
+PKG_LIBS   := $(filter-out -lgslcblas,$(shell pkg-config --libs $(PKGS) 2>/dev/null))
 
 ifeq ($(NATIVE),1)
 ARCH_FLAGS := -march=native
@@ -41,7 +46,7 @@ endif
 CFLAGS_ALL := -std=gnu11 $(OPT) $(ARCH_FLAGS) -fopenmp -Wall -Wextra -Werror \
               -Wno-unknown-pragmas -fPIC -Iinclude $(PKG_CFLAGS) \
               -DSH_VERSION_STRING=\"$(VERSION)\" $(CFLAGS)
-LDLIBS_ALL := $(PKG_LIBS) -llapacke -llapack -lblas -lm -fopenmp $(SAN_LD) $(LDLIBS)
+LDLIBS_ALL := -Wl,--push-state,--no-as-needed -lblas -Wl,--pop-state $(PKG_LIBS) -llapacke -llapack -lblas -lm -fopenmp $(SAN_LD) $(LDLIBS)
 
 LIB_SRC   := $(sort $(wildcard lib/*.c))
 LIB_OBJ   := $(patsubst lib/%.c,$(BUILD)/obj/lib/%.o,$(LIB_SRC))
