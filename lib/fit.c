@@ -9,6 +9,7 @@
 #include <time.h>
 #include <unistd.h>
 #include <lapacke.h>
+#include <gsl/gsl_cblas.h>
 #include <hdf5.h>
 #include "shdda/fit.h"
 #include "shdda/basis.h"
@@ -55,54 +56,6 @@ void sh_fit_opts_default(sh_fit_opts *o)
 
 /* ---- least squares ------------------------------------------------------ */
 
-typedef double v8d __attribute__((vector_size(64)));
-
-/* G (nc x nc, upper, row-major G[i*nc+j], j >= i) += Wt At^T over columns
- * s0..s1 (multiple of 8 long); rows of At/Wt have stride ld (doubles,
- * multiple of 8).  4 x 4 register blocks over (i, j), 8 samples a step. */
-static void syrk_block(int nc, const double *At, const double *Wt, size_t ld,
-                       size_t s0, size_t s1, double *G)
-{
-    for (int i0 = 0; i0 < nc; i0 += 4) {
-        int ni = nc - i0 < 4 ? nc - i0 : 4;
-        for (int j0 = i0; j0 < nc; j0 += 4) {
-            int nj = nc - j0 < 4 ? nc - j0 : 4;
-            if (ni == 4 && nj == 4) {
-                v8d acc[4][4];
-                memset(acc, 0, sizeof acc);
-                const double *w0 = Wt + (size_t)i0 * ld, *a0 = At + (size_t)j0 * ld;
-                for (size_t s = s0; s < s1; s += 8) {
-                    v8d wv[4], av[4];
-                    for (int a = 0; a < 4; a++) {
-                        memcpy(&wv[a], w0 + a * ld + s, sizeof(v8d));
-                        memcpy(&av[a], a0 + a * ld + s, sizeof(v8d));
-                    }
-                    for (int a = 0; a < 4; a++)
-                        for (int b = 0; b < 4; b++)
-                            acc[a][b] += wv[a] * av[b];
-                }
-                for (int a = 0; a < 4; a++)
-                    for (int b = 0; b < 4; b++) {
-                        double t = 0;
-                        for (int l = 0; l < 8; l++)
-                            t += acc[a][b][l];
-                        G[(size_t)(i0 + a) * nc + j0 + b] += t;
-                    }
-            } else {
-                for (int a = 0; a < ni; a++)
-                    for (int b = 0; b < nj; b++) {
-                        const double *wr = Wt + (size_t)(i0 + a) * ld;
-                        const double *ar = At + (size_t)(j0 + b) * ld;
-                        double t = 0;
-                        for (size_t s = s0; s < s1; s++)
-                            t += wr[s] * ar[s];
-                        G[(size_t)(i0 + a) * nc + j0 + b] += t;
-                    }
-            }
-        }
-    }
-}
-
 static double penalty(int k)
 {
     int n = (int)floor(sqrt((double)k) + 1e-9);
@@ -115,6 +68,7 @@ int sh_fit_lsq(int N, size_t n, const double *theta, const double *phi,
                const double *xyz, const double *w, int method, double lambda,
                double *coef, int *rank, sh_status *st)
 {
+    sh_init();
     if (N < 0 || N > SH_NMAX)
         return sh_status_set(st, SH_ERANGE, "degree %d outside 0..%d", N,
                              SH_NMAX);
@@ -152,48 +106,36 @@ int sh_fit_lsq(int N, size_t n, const double *theta, const double *phi,
     if (rank)
         *rank = nc;
     if (method == SH_FIT_NORMAL) {
-        /* samples in chunks of CS: the chunk's basis values, stored basis
-         * function-major (At[k*CS + s]), stay in L2 for the rank-CS update */
-        enum { CS = 256 };
-        double *At = aligned_alloc(64, (size_t)nc * CS * sizeof(double));
-        double *Wt = aligned_alloc(64, (size_t)nc * CS * sizeof(double));
+        /* G = A^T W A and B = A^T W X by the system BLAS (dsyrk/dgemm),
+         * samples in chunks of CS: each chunk's sqrt(w)-scaled basis values
+         * form the row-major CS x nc matrix At (sample-major, so each
+         * sample's basis row is written contiguously). */
+        enum { CS = 1024 };
+        double *At = malloc((size_t)nc * CS * sizeof(double));
+        double *Xt = malloc((size_t)CS * 3 * sizeof(double));
         double *G = calloc((size_t)nc * nc, sizeof(double));
         double *B = calloc(3 * (size_t)nc, sizeof(double));
-        if (!At || !Wt || !G || !B) {
+        if (!At || !Xt || !G || !B) {
             rc = sh_status_set(st, SH_ENOMEM, "out of memory");
             goto outn;
         }
         for (size_t s0 = 0; s0 < n; s0 += CS) {
-            size_t cs = n - s0 < CS ? n - s0 : CS, cp = (cs + 7) & ~(size_t)7;
-            for (size_t ls = 0; ls < cp; ls++) {
-                if (ls < cs) {
-                    size_t s = s0 + ls;
-                    sh_basis_eval(N, theta[s], phi[s], Y, NULL, NULL, NULL,
-                                  NULL, NULL, bws);
-                    double ws = w ? w[s] : 1.0;
-                    for (int k = 0; k < nc; k++) {
-                        At[(size_t)k * CS + ls] = Y[k];
-                        Wt[(size_t)k * CS + ls] = ws * Y[k];
-                    }
-                } else {
-                    for (int k = 0; k < nc; k++)
-                        At[(size_t)k * CS + ls] = Wt[(size_t)k * CS + ls] = 0;
-                }
+            size_t cs = n - s0 < CS ? n - s0 : CS;
+            for (size_t ls = 0; ls < cs; ls++) {
+                size_t s = s0 + ls;
+                sh_basis_eval(N, theta[s], phi[s], Y, NULL, NULL, NULL,
+                              NULL, NULL, bws);
+                double sw = sqrt(w ? w[s] : 1.0);
+                double *row = At + ls * (size_t)nc;
+                for (int k = 0; k < nc; k++)
+                    row[k] = sw * Y[k];
+                for (int d = 0; d < 3; d++)
+                    Xt[ls * 3 + d] = sw * xyz[3 * s + d];
             }
-            syrk_block(nc, At, Wt, CS, 0, cp, G);
-            for (int k = 0; k < nc; k++) {
-                const double *wr = Wt + (size_t)k * CS;
-                double b0 = 0, b1 = 0, b2 = 0;
-                for (size_t ls = 0; ls < cs; ls++) {
-                    const double *q = xyz + 3 * (s0 + ls);
-                    b0 += wr[ls] * q[0];
-                    b1 += wr[ls] * q[1];
-                    b2 += wr[ls] * q[2];
-                }
-                B[k * 3] += b0;
-                B[k * 3 + 1] += b1;
-                B[k * 3 + 2] += b2;
-            }
+            cblas_dsyrk(CblasRowMajor, CblasUpper, CblasTrans, nc, (int)cs,
+                        1.0, At, nc, 1.0, G, nc);
+            cblas_dgemm(CblasRowMajor, CblasTrans, CblasNoTrans, nc, 3,
+                        (int)cs, 1.0, At, nc, Xt, 3, 1.0, B, 3);
         }
         for (int k = 0; k < nc; k++)
             G[(size_t)k * nc + k] += lam * penalty(k);
@@ -212,7 +154,7 @@ int sh_fit_lsq(int N, size_t n, const double *theta, const double *phi,
                 coef[d * nc + k] = B[k * 3 + d];
 outn:
         free(At);
-        free(Wt);
+        free(Xt);
         free(G);
         free(B);
     } else {

@@ -1,4 +1,5 @@
 /* Status reporting and one-time library set-up (see shdda/status.h). */
+#include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
@@ -55,6 +56,17 @@ void sh_init(void)
         if (!done) {
             gsl_set_error_handler_off();
             H5Eset_auto2(H5E_DEFAULT, NULL, NULL);
+            /* A threaded BLAS splits sums differently at different thread
+             * counts, so the last bits of a fit would depend on
+             * OPENBLAS_NUM_THREADS.  shdda parallelises over grains and
+             * bodies itself (OpenMP, --threads), so it makes the BLAS
+             * serial when the BLAS is OpenBLAS (looked up at run time:
+             * Debian's libblas.so.3 may be OpenBLAS or Netlib's). */
+            void (*set_threads)(int);
+            *(void **)&set_threads = dlsym(RTLD_DEFAULT,
+                                           "openblas_set_num_threads");
+            if (set_threads)
+                set_threads(1);
             done = 1;
         }
     }

@@ -44,8 +44,11 @@ void sh_status_clear(sh_status *st);
 const char *sh_code_name(int code);
 
 /* One-time library set-up: turns GSL's abort-on-error handler off and
- * HDF5's automatic error printing off.  Idempotent and cheap; every public
- * entry point that may reach GSL or HDF5 calls it. */
+ * HDF5's automatic error printing off, and makes OpenBLAS (when it is the
+ * BLAS loaded) single-threaded, so that BLAS/LAPACK results do not depend
+ * on the BLAS thread count (shdda's own parallelism is OpenMP over grains,
+ * bodies and queries).  Idempotent and cheap; every public entry point that
+ * may reach GSL, HDF5, BLAS or LAPACK calls it. */
 void sh_init(void);
 
 /* Library version string, e.g. "0.1.0". */

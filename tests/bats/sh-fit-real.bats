@@ -73,6 +73,28 @@ PY
     assert_output "ok"
 }
 
+@test "sh-fit mesh: same coefficients at any BLAS and OpenMP thread count" {
+    # the normal equations go through the system BLAS (dsyrk); a threaded
+    # OpenBLAS would sum in a thread-dependent order, so sh_init makes it
+    # serial: the outputs must agree bit for bit, not just to rounding
+    mkgrain
+    OPENBLAS_NUM_THREADS=1 "$SH_BIN/sh-fit" -q grain.stl -o a.h5 --threads 1
+    OPENBLAS_NUM_THREADS=2 "$SH_BIN/sh-fit" -q grain.stl -o b.h5 --threads 2
+    OPENBLAS_NUM_THREADS=2 "$SH_BIN/sh-fit" -q grain.stl -o c.h5 --method qr
+    OPENBLAS_NUM_THREADS=1 "$SH_BIN/sh-fit" -q grain.stl -o d.h5 --method qr
+    run "$PYTHON" - <<'PY'
+import h5py, numpy as np
+c = [h5py.File(f, "r")["shapes/0/coef"][()] for f in ("a.h5", "b.h5", "c.h5", "d.h5")]
+assert np.array_equal(c[0], c[1]), "normal equations differ with threads"
+assert np.array_equal(c[2], c[3]), "QR differs with threads"
+# normal equations and QR solve the same problem; the mesh fit's condition
+# number is O(10) so they agree to ~1e-13 of the coefficient scale
+assert np.abs(c[0] - c[2]).max() <= 1e-10 * np.abs(c[0]).max()
+print("ok")
+PY
+    assert_output "ok"
+}
+
 @test "sh-fit voxels: TIFF --all separates touching grains, drops the speck" {
     mkballs
     run --separate-stderr "$SH_BIN/sh-fit" balls.tif --all -o g.h5 --report r.tsv
