@@ -488,6 +488,7 @@ void sh_voxel_opts_default(sh_voxel_opts *o)
     o->split = 1;
     o->split_ratio = 0.5;
     o->sigma = -1;
+    o->grey_volume = 1;
 }
 
 /* neighbour offsets for connectivity 6/18/26 */
@@ -592,6 +593,166 @@ static double otsu(const float *v, size_t n, float lo, float hi)
         }
     }
     return lo + (bt + 0.5) / (NB - 1) * (hi - lo);
+}
+
+/* m (fx*fy*fz) := 1 where a voxel lies within Chebyshev distance r of a
+ * voxel with src != 0 (separable max filter along x, y, z). */
+static int dilate(const unsigned char *src, int fx, int fy, int fz, int r,
+                  unsigned char *m)
+{
+    size_t N = (size_t)fx * fy * fz;
+    unsigned char *t = malloc(N);
+    if (!t)
+        return -1;
+    memcpy(m, src, N);
+    const int dim[3] = {fx, fy, fz};
+    const size_t str[3] = {1, (size_t)fx, (size_t)fx * fy};
+    for (int a = 0; a < 3; a++) {
+        memcpy(t, m, N);
+        for (size_t i = 0; i < N; i++) {
+            int c = (int)(i / str[a] % (size_t)dim[a]);
+            unsigned char v = 0;
+            for (int d = -r; d <= r && !v; d++)
+                if (c + d >= 0 && c + d < dim[a])
+                    v = t[(size_t)((ptrdiff_t)i + (ptrdiff_t)d * (ptrdiff_t)str[a])];
+            m[i] = v;
+        }
+    }
+    free(t);
+    return 0;
+}
+
+/* k-th smallest of a[0..n-1] (Hoare's selection; a is reordered) */
+static float select_k(float *a, size_t n, size_t k)
+{
+    size_t l = 0, r = n - 1;
+    while (l < r) {
+        float p = a[l + (r - l) / 2];
+        size_t i = l, j = r;
+        while (i <= j) {
+            while (a[i] < p) i++;
+            while (a[j] > p) j--;
+            if (i <= j) {
+                float t = a[i];
+                a[i] = a[j];
+                a[j] = t;
+                i++;
+                if (j == 0)
+                    break;
+                j--;
+            }
+        }
+        if (k <= j)
+            r = j;
+        else if (k >= i)
+            l = i;
+        else
+            break;
+    }
+    return a[k];
+}
+
+/* Background and grain plateau levels of a grey image: the median value
+ * of the voxels farther than PL_R = 3 voxels (Chebyshev) from every
+ * foreground voxel, and the mean of the foreground voxels farther than
+ * PL_RI = 2 (1 if fewer than 64 such voxels) from every background voxel.
+ * Away from the boundary the scanner's blur has no effect; the background
+ * median is unbiased for symmetric noise and ignores a minority of odd
+ * voxels (a zero frame, the outside of a circular field of view); the
+ * interior is smaller and has no such outliers, so its mean (half the
+ * variance of a median) is used.  Class means, medians or modes over all voxels are biased by the
+ * partial-volume voxels between the plateaus (small grains) or by flat
+ * noise.  NAN when a class has no such voxel. */
+static int plateau_levels(const float *v, const unsigned char *fg, int nx,
+                          int ny, int nz, double *bg_level, double *fg_level)
+{
+    enum { PL_R = 3, PL_RI = 2 };
+    size_t N = (size_t)nx * ny * nz;
+    unsigned char *near_fg = malloc(N), *bgm = malloc(N), *near_bg = malloc(N);
+    float *buf = malloc(N * sizeof *buf);
+    int rc = -1;
+    if (!near_fg || !bgm || !near_bg || !buf)
+        goto out;
+    for (size_t i = 0; i < N; i++)
+        bgm[i] = !fg[i];
+    if (dilate(fg, nx, ny, nz, PL_R, near_fg) || dilate(bgm, nx, ny, nz, PL_RI, near_bg))
+        goto out;
+    size_t nb = 0, nf = 0;
+    for (size_t i = 0; i < N; i++)
+        if (!near_fg[i])
+            buf[nb++] = v[i];
+    *bg_level = nb ? select_k(buf, nb, nb / 2) : NAN;
+    for (size_t i = 0; i < N; i++)
+        if (!near_bg[i])
+            buf[nf++] = v[i];
+    if (nf < 64) {
+        /* a thin grain: the voxels one step from the background */
+        nf = 0;
+        if (dilate(bgm, nx, ny, nz, 1, near_bg))
+            goto out;
+        for (size_t i = 0; i < N; i++)
+            if (!near_bg[i])
+                buf[nf++] = v[i];
+    }
+    double sf = 0;
+    for (size_t i = 0; i < nf; i++)
+        sf += buf[i];
+    *fg_level = nf ? sf / (double)nf : NAN;
+    rc = 0;
+out:
+    free(near_fg);
+    free(bgm);
+    free(near_bg);
+    free(buf);
+    return rc;
+}
+
+/* Secant iterations on the monotone enclosed volume V(iso) (inside is
+ * f > iso, so V falls as iso rises) for the level whose marching-tets
+ * surface encloses target (index units^3), starting at the surface *m made
+ * at iso0 and a second level iso0 + step; iso stays in [ilo, ihi].  *m is
+ * replaced by the best surface. */
+static int iso_for_volume(const float *f, int fx, int fy, int fz,
+                          double target, double iso0, double step,
+                          double ilo, double ihi, sh_mesh **m, double *iso_out,
+                          sh_status *st)
+{
+    double V, V0;
+    sh_mesh_props(*m, &V, NULL, NULL);
+    V0 = V;
+    double iso1 = iso0 + step;
+    *iso_out = iso0;
+    for (int it = 0; it < 8 && fabs(V / target - 1) > 1e-4; it++) {
+        sh_mesh *m2 = sh_mesh_alloc((*m)->nv, (*m)->nt);
+        if (!m2)
+            return sh_status_set(st, SH_ENOMEM, "out of memory");
+        int rc = sh_marching_tets(f, fx, fy, fz, iso1, m2, st);
+        if (rc) {
+            sh_mesh_free(m2);
+            return rc;
+        }
+        double V1;
+        sh_mesh_props(m2, &V1, NULL, NULL);
+        if (m2->nt == 0 || !(iso1 > ilo && iso1 < ihi)) {
+            sh_mesh_free(m2);
+            break;
+        }
+        sh_mesh_free(*m);
+        *m = m2;
+        V = V1;
+        *iso_out = iso1;
+        double iso2 = V1 != V0 ? iso1 + (target - V1) * (iso1 - iso0) / (V1 - V0)
+                               : iso1;
+        iso0 = iso1;
+        V0 = V1;
+        double a = ilo + 0.05 * (ihi - ilo), b = ihi - 0.05 * (ihi - ilo);
+        if (iso2 < a) iso2 = a;
+        if (iso2 > b) iso2 = b;
+        if (iso2 == iso1)
+            break;
+        iso1 = iso2;
+    }
+    return SH_OK;
 }
 
 /* 3-4-5 chamfer distance inside mask (box of size bx*by*bz), in units of
@@ -881,6 +1042,11 @@ int sh_voxel_surfaces(const sh_volume *v, const sh_voxel_opts *opt,
         fg[i] = v->val[i] >= thr;
         rep.foreground += fg[i];
     }
+    if (!rep.binary && rep.foreground > 0 && o.grey_volume &&
+        plateau_levels(v->val, fg, nx, ny, nz, &rep.bg_level, &rep.fg_level)) {
+        rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+        goto done;
+    }
     if (rep.foreground == 0) {
         rc = sh_status_set(st, SH_EINVAL, "empty image: no voxel >= threshold "
                            "%g (values in [%g, %g], %d x %d x %d voxels)", thr,
@@ -1103,42 +1269,68 @@ int sh_voxel_surfaces(const sh_volume *v, const sh_voxel_opts *opt,
         if (rc == SH_OK && m->nt > 0 && (rep.binary || sigma > 0) && sigma > 0) {
             /* Smoothing moves the 0.5 level inward where the surface is
              * convex (by ~ sigma^2 x mean curvature).  Choose the level
-             * whose surface encloses the voxel volume instead (secant
-             * iterations on the monotone V(iso); the voxel count is an
-             * unbiased volume estimate). */
-            double target = (double)g->voxels, V, iso0 = iso, V0;
-            sh_mesh_props(m, &V, NULL, NULL);
-            V0 = V;
-            double iso1 = iso - 0.05;
-            for (int it = 0; it < 8 && fabs(V / target - 1) > 1e-4; it++) {
-                sh_mesh *m2 = sh_mesh_alloc(m->nv, m->nt);
-                if (!m2) {
-                    rc = sh_status_set(st, SH_ENOMEM, "out of memory");
-                    break;
-                }
-                if ((rc = sh_marching_tets(f, fx, fy, fz, iso1, m2, st))) {
-                    sh_mesh_free(m2);
-                    break;
-                }
-                double V1;
-                sh_mesh_props(m2, &V1, NULL, NULL);
-                if (m2->nt == 0 || !(iso1 > 0.05 && iso1 < 0.95)) {
-                    sh_mesh_free(m2);
-                    break;
-                }
+             * whose surface encloses the voxel volume instead (the voxel
+             * count is an unbiased volume estimate). */
+            double used;
+            rc = iso_for_volume(f, fx, fy, fz, (double)g->voxels, iso, -0.05,
+                                0.05, 0.95, &m, &used, st);
+        } else if (rc == SH_OK && m->nt > 0 && o.grey_volume &&
+                   rep.fg_level > rep.bg_level && rep.bg_level < thr &&
+                   rep.fg_level > thr) {
+            /* Grey image: the scanner's blur preserves the integral of the
+             * image, so the partial-volume sum over the grain's
+             * neighbourhood, sum (I - bg) / (fg - bg), is an unbiased
+             * volume estimate, while the threshold level of a blurred image
+             * is shrunk at convex parts (~ sigma_PSF^2 H).  Choose the
+             * level that encloses that volume.  Neighbourhood: the grain's
+             * voxels dilated by PV_R voxels (blur up to sigma_PSF ~ 1
+             * voxel is held); filled voids count as solid. */
+            enum { PV_R = 3 };
+            size_t FN = (size_t)fx * fy * fz;
+            unsigned char *gm = calloc(FN, 1), *nb = malloc(FN);
+            if (!gm || !nb) {
+                free(gm);
+                free(nb);
+                free(f);
                 sh_mesh_free(m);
-                m = m2;
-                V = V1;
-                double iso2 = V1 != V0 ? iso1 + (target - V1) * (iso1 - iso0) / (V1 - V0)
-                                       : iso1;
-                iso0 = iso1;
-                V0 = V1;
-                if (iso2 < 0.1) iso2 = 0.1;
-                if (iso2 > 0.9) iso2 = 0.9;
-                if (iso2 == iso1)
-                    break;
-                iso1 = iso2;
+                rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+                goto done;
             }
+            for (int z = 0; z < bz; z++)
+                for (int y = 0; y < by; y++)
+                    for (int x = 0; x < bx; x++)
+                        gm[((size_t)(z + P) * fy + y + P) * fx + x + P] =
+                            g->mask[((size_t)z * by + y) * bx + x];
+            double pv = 0, bgl = rep.bg_level, span = rep.fg_level - rep.bg_level;
+            if (dilate(gm, fx, fy, fz, PV_R, nb) == 0) {
+                for (size_t i = 0; i < FN; i++) {
+                    if (!nb[i])
+                        continue;
+                    int x = (int)(i % (size_t)fx), y = (int)(i / (size_t)fx % (size_t)fy),
+                        z = (int)(i / ((size_t)fx * fy));
+                    int ix = x - P + g->box[0], iy = y - P + g->box[2], iz = z - P + g->box[4];
+                    double val;
+                    if (ix < 0 || iy < 0 || iz < 0 || ix >= nx || iy >= ny || iz >= nz)
+                        val = bgl;               /* outside the image */
+                    else {
+                        size_t q = ((size_t)iz * ny + iy) * nx + ix;
+                        if (gm[i] && !fg[q])
+                            val = bgl + span;    /* filled void */
+                        else if (!gm[i] && fg[q])
+                            val = bgl;           /* another grain */
+                        else
+                            val = v->val[q];
+                    }
+                    pv += (val - bgl) / span;
+                }
+                double used;
+                if (pv > 0)
+                    rc = iso_for_volume(f, fx, fy, fz, pv, iso,
+                                        0.05 * (bgl - iso), bgl,
+                                        rep.fg_level, &m, &used, st);
+            }
+            free(gm);
+            free(nb);
         }
         free(f);
         if (rc == SH_OK && m->nt == 0)

@@ -14,7 +14,7 @@ enum {
     OPT_FROM = CLI_OPT_TOOL, OPT_UNIT, OPT_TARGET, OPT_METHOD, OPT_TIKH,
     OPT_SAMPLES, OPT_MAXNS, OPT_REPORT, OPT_REPFMT, OPT_DIMS, OPT_TYPE,
     OPT_BYTEORDER, OPT_HEADER, OPT_SPACING, OPT_ORIGIN, OPT_DATASET,
-    OPT_THRESH, OPT_ALL, OPT_CONN, OPT_NOVOIDS, OPT_NOSPLIT, OPT_SIGMA,
+    OPT_THRESH, OPT_ALL, OPT_CONN, OPT_NOVOIDS, OPT_NOSPLIT, OPT_SIGMA, OPT_GREYLEVEL,
     OPT_MINFRAC, OPT_MESHIO, OPT_MESHOUT
 };
 
@@ -93,6 +93,10 @@ static const char help[] =
 "      --no-split          do not split touching grains\n"
 "      --sigma S           Gaussian smoothing before the surface, voxels\n"
 "                          (default 1 for binary images, 0 for grey)\n"
+"      --grey-level L      grey images: volume (default: the level that\n"
+"                          encloses the image's partial-volume sum, which\n"
+"                          the scanner's blur preserves) or threshold (the\n"
+"                          threshold itself; shrunk at convex parts)\n"
 "\n"
 "Unless -q, prints one summary line per shape and warnings (non-star rays,\n"
 "specks, voids, holes, grains cut by the image border, splits).\n";
@@ -121,6 +125,7 @@ static const struct option fit_long[] = {
     {"no-fill-voids", no_argument, NULL, OPT_NOVOIDS},
     {"no-split", no_argument, NULL, OPT_NOSPLIT},
     {"sigma", required_argument, NULL, OPT_SIGMA},
+    {"grey-level", required_argument, NULL, OPT_GREYLEVEL},
     {"min-fraction", required_argument, NULL, OPT_MINFRAC},
     {"meshio", no_argument, NULL, OPT_MESHIO},
     {"mesh-out", required_argument, NULL, OPT_MESHOUT},
@@ -262,6 +267,14 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
         return 0;
     case OPT_SIGMA:
         return cli_parse_double(c, "--sigma", arg, 0, 20, &o->vo.sigma);
+    case OPT_GREYLEVEL:
+        if (!strcmp(arg, "volume"))
+            o->vo.grey_volume = 1;
+        else if (!strcmp(arg, "threshold"))
+            o->vo.grey_volume = 0;
+        else
+            return cli_usage_error(c, "--grey-level: volume or threshold (%s)", arg);
+        return 0;
     case OPT_MINFRAC:
         return cli_parse_double(c, "--min-fraction", arg, 0, 1, &o->vo.min_fraction);
     case OPT_MESHIO:
@@ -615,6 +628,10 @@ static int do_vox(const cli_common *c, const fit_opts *o, const char *file,
                 "%d components, %d specks, %d grains", file, rep.threshold,
                 rep.binary ? "binary" : "grey", rep.foreground, rep.components,
                 rep.specks, rep.grains);
+    if (!rep.binary && o->vo.grey_volume)
+        cli_verbose(c, 1, "%s: grey levels: background %g, grain %g "
+                    "(partial-volume surface level)", file, rep.bg_level,
+                    rep.fg_level);
     char stem[128];
     cli_stem(file, stem, sizeof stem);
     int bad = 0;

@@ -244,6 +244,13 @@ typedef struct sh_voxel_opts {
     double split_ratio;     /* seeds: distance > split_ratio * max (0.5) */
     double sigma;           /* Gaussian smoothing, voxels; < 0: automatic
                                (1.0 binary, 0 grey) */
+    int grey_volume;        /* grey images without smoothing: 1 (default)
+                               the surface level is chosen to enclose the
+                               partial-volume sum of the grain's
+                               neighbourhood, sum (I - bg)/(fg - bg), which
+                               the scanner's blur preserves; 0: the
+                               threshold itself is the level (shrunk at
+                               convex parts by ~ sigma_PSF^2 H) */
 } sh_voxel_opts;
 void sh_voxel_opts_default(sh_voxel_opts *o);
 
@@ -251,6 +258,10 @@ void sh_voxel_opts_default(sh_voxel_opts *o);
 typedef struct sh_voxel_report {
     double threshold;       /* the one used */
     int binary;             /* 1 if the image has at most 2 distinct values */
+    double bg_level;        /* grey: median of the background voxels more */
+    double fg_level;        /* than 3 voxels from the grain (mean of the
+                               grain voxels more than 2 from background);
+                               0 for binary images, NAN if none */
     long long foreground;   /* voxels >= threshold */
     int components;         /* foreground components */
     int specks;

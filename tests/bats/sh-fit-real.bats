@@ -125,6 +125,49 @@ PY
     assert_failure 2
 }
 
+@test "sh-fit voxels: grey image, partial-volume level against the threshold level" {
+    # a ball of radius 8 voxels, 3x3x3 box-blurred into 20..220, as HDF5
+    "$PYTHON" - <<'PY'
+import numpy as np, h5py
+n = 26
+z, y, x = np.mgrid[0:n, 0:n, 0:n].astype(float)
+b = ((x - 12.7)**2 + (y - 13.1)**2 + (z - 12.9)**2 < 64).astype(float)
+g = np.zeros_like(b)
+for dz in (-1, 0, 1):
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            g += np.roll(np.roll(np.roll(b, dz, 0), dy, 1), dx, 2)
+with h5py.File("grey.h5", "w") as f:
+    f["image"] = (20 + 200 * g / 27).astype(np.float32)
+    f["image"].attrs["voxels"] = b.sum()
+PY
+    # --threshold 120: the 50 % level between the plateaus (Otsu would pick
+    # its own, and the threshold-level volume depends on it)
+    run --separate-stderr "$SH_BIN/sh-fit" -v grey.h5 -o pv.h5 --threshold 120
+    assert_success
+    [[ "$stderr" == *"grey levels: background 20, grain 220"* ]]
+    run "$SH_BIN/sh-fit" -q grey.h5 -o th.h5 --grey-level threshold --threshold 120
+    assert_success
+    run --separate-stderr "$SH_BIN/sh-fit" grey.h5 -o x.h5 --grey-level mean
+    assert_failure 2
+    [[ "$stderr" == *"--grey-level: volume or threshold (mean)"* ]]
+    # the blur preserves the sum, so the partial-volume level recovers the
+    # voxel-count volume to the fit's own error (0.5 % at r = 8 voxels;
+    # measured -0.005 %); the threshold level moves inward by ~ sigma^2 / r
+    # = (2/3) / 8 voxel, i.e. 3 sigma^2 / r^2 = -3 % in volume to first
+    # order (measured -4.5 %): between -2.5 % and -6 %
+    run "$PYTHON" - <<'PY'
+import h5py
+v0 = float(h5py.File("grey.h5", "r")["image"].attrs["voxels"])
+pv = float(h5py.File("pv.h5", "r")["shapes/0/mass/volume"][()]) / v0 - 1
+th = float(h5py.File("th.h5", "r")["shapes/0/mass/volume"][()]) / v0 - 1
+assert abs(pv) < 0.005, pv
+assert -0.06 < th < -0.025, th
+print("ok %.4f %.4f" % (pv, th))
+PY
+    assert_output --partial "ok"
+}
+
 @test "sh-fit voxels: empty image exits 1 naming it, writes nothing" {
     mkballs
     rm -f balls.*

@@ -369,6 +369,8 @@ static void test_grey_and_readers(void)
     memcpy(g->spacing, v->spacing, sizeof g->spacing);
     memcpy(g->origin, v->origin, sizeof g->origin);
     size_t N = (size_t)v->nx * v->ny * v->nz;
+    for (size_t i = 0; i < N; i++)
+        g->val[i] = 10;         /* background level, also on the frame */
     for (int k = 1; k + 1 < v->nz; k++)
         for (int j = 1; j + 1 < v->ny; j++)
             for (int i = 1; i + 1 < v->nx; i++) {
@@ -393,11 +395,61 @@ static void test_grey_and_readers(void)
         double rms, mx;
         true_error(f[0], s, &rms, &mx);
         CHECK(rms < 0.5 * h, "grey RMS %.3f voxel", rms / h);
-        /* the 3x3x3 box blur that made the grey image moves its 50 % level
-         * inward by ~ sigma^2 H (sigma^2 = 2/3 voxel^2): measured -3.6 % at
-         * r_eq = 9 voxels; a property of the image, not of the method */
-        CHECK(fabs(f[0]->mass.volume / s->mass.volume - 1) < 0.05, "grey volume %g",
-              f[0]->mass.volume / s->mass.volume - 1);
+        /* The 3x3x3 box blur that made the grey image moves its 50 % level
+         * inward by ~ sigma^2 H (sigma^2 = 2/3 voxel^2; about -3.6 % in
+         * volume at r_eq = 9 voxels).  The blur preserves the image's sum,
+         * so the partial-volume level (default) recovers the binary
+         * image's voxel-count volume; what remains is the rasterisation's
+         * own volume error at 30 voxels across (|.| <= 0.8 % on the shipped
+         * grains, test_voxel_accuracy), so 1 % here. */
+        double e1 = f[0]->mass.volume / s->mass.volume - 1;
+        CHECK(fabs(e1) < 0.01, "grey volume %+.3f %%", 100 * e1);
+        CHECK(fabs(rep.bg_level - 10) < 1e-9 && fabs(rep.fg_level - 200) < 1e-4,
+              "grey levels %g %g", rep.bg_level, rep.fg_level);
+        sh_shape **f0;
+        sh_fit_diag *d0;
+        int n0;
+        vo.grey_volume = 0;
+        rc = fit_image(g, &vo, &f0, &d0, &n0, &rep, &st);
+        CHECK(rc == SH_OK && n0 == 1, "grey (threshold level): %s", st.msg);
+        if (rc == SH_OK && n0 == 1) {
+            double e0 = f0[0]->mass.volume / s->mass.volume - 1;
+            printf("# grey image: volume error %+.3f %% at the threshold "
+                   "level, %+.3f %% at the partial-volume level\n", 100 * e0,
+                   100 * e1);
+            /* the uncorrected level is shrunk: between -2 % and -6 % */
+            CHECK(e0 < -0.02 && e0 > -0.06, "threshold-level volume %+.3f %%",
+                  100 * e0);
+            CHECK(fabs(e1) < 0.5 * fabs(e0), "correction did not help");
+        }
+        free_shapes(f0, n0);
+        free(d0);
+        /* the same image with uniform noise of +-20 (sd 11.5, 6 % of the
+         * contrast), compared with the clean image's result: the interior
+         * level is a mean of ~400 voxels (sd 0.6, 0.3 % of the contrast,
+         * so 3 sd ~ 0.9 % in volume), the noise summed over the ~8000
+         * neighbourhood voxels adds sd ~ 0.06 sqrt(8000) ~ 5 voxels
+         * (0.2 %): the two agree within 1.2 % */
+        sh_volume *gn = sh_volume_alloc(g->nx, g->ny, g->nz);
+        memcpy(gn->spacing, g->spacing, sizeof g->spacing);
+        memcpy(gn->origin, g->origin, sizeof g->origin);
+        unsigned long long x = 12345;
+        for (size_t i = 0; i < N; i++) {
+            x = x * 6364136223846793005ull + 1442695040888963407ull;
+            gn->val[i] = g->val[i] + (float)(40.0 * ((double)(x >> 11) / 9007199254740992.0) - 20.0);
+        }
+        vo.grey_volume = 1;
+        rc = fit_image(gn, &vo, &f0, &d0, &n0, &rep, &st);
+        sh_volume_free(gn);
+        CHECK(rc == SH_OK && n0 == 1, "noisy grey: %s", st.msg);
+        if (rc == SH_OK && n0 == 1) {
+            double e2 = f0[0]->mass.volume / s->mass.volume - 1;
+            printf("# noisy grey image: volume error %+.3f %%, levels %.2f %.2f\n",
+                   100 * e2, rep.bg_level, rep.fg_level);
+            CHECK(fabs(e2 - e1) < 0.012, "noisy grey volume %+.3f %%", 100 * e2);
+        }
+        free_shapes(f0, n0);
+        free(d0);
     }
     free_shapes(f, n);
     free(d);
