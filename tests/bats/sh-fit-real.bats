@@ -168,6 +168,25 @@ PY
     assert_output --partial "ok"
 }
 
+@test "sh-fit voxels: a 5x5x5 internal void is filled at 6-, 18- and 26-connectivity" {
+    # the background is labelled with the complementary connectivity (26 for
+    # 6, else 6), so a closed cavity never leaks into the outside
+    "$PYTHON" - <<'PY'
+import numpy as np, h5py
+n = 30
+z, y, x = np.mgrid[0:n, 0:n, 0:n].astype(float)
+b = ((x - 14.5)**2 + (y - 14.5)**2 + (z - 14.5)**2 < 100).astype(np.uint8) * 255
+b[12:17, 12:17, 12:17] = 0
+with h5py.File("void.h5", "w") as f:
+    f["image"] = b
+PY
+    for c in 6 18 26; do
+        run --separate-stderr "$SH_BIN/sh-fit" void.h5 -o v$c.h5 --connectivity $c
+        assert_success
+        [[ "$stderr" == *"filled 1 internal void (125 voxels)"* ]]
+    done
+}
+
 @test "sh-fit voxels: empty image exits 1 naming it, writes nothing" {
     mkballs
     rm -f balls.*

@@ -355,6 +355,102 @@ static void test_hard_cases(void)
     sh_shape_free(s);
 }
 
+/* Two different real grains pressed into natural contact (no contact bar):
+ * grain B is moved towards grain A in half-voxel steps until the raster
+ * has one component; --all must split it back into the two grains. */
+static void test_touching_real(void)
+{
+    sh_shape *A = load(grains[0], 10), *B = load(grains[4], 10);
+    if (!A || !B) {
+        sh_shape_free(A);
+        sh_shape_free(B);
+        return;
+    }
+    double ext = 0;
+    for (int e = 0; e < 3; e++) {
+        ext = fmax(ext, A->mass.bbox[2 * e + 1] - A->mass.bbox[2 * e]);
+        ext = fmax(ext, B->mass.bbox[2 * e + 1] - B->mass.bbox[2 * e]);
+    }
+    const double h = ext / 28;
+    const int nx = (int)(2 * ext / h) + 12, ny = (int)(ext / h) + 8, nz = ny;
+    sh_volume *v = NULL;
+    sh_shape **f = NULL;
+    sh_fit_diag *d = NULL;
+    int n = 0, rc = SH_OK, joined = 0;
+    sh_voxel_report rep;
+    sh_status st;
+    sh_voxel_opts vo;
+    sh_voxel_opts_default(&vo);
+    vo.all = 1;
+    double oA[3] = {-A->mass.bbox[1], 0, 0}, oB[3] = {0, 0, 0};
+    for (double gap = 1.0; gap > -4.0 && !joined; gap -= 0.5) {
+        sh_volume_free(v);
+        v = sh_volume_alloc(nx, ny, nz);
+        for (int e = 0; e < 3; e++)
+            v->spacing[e] = h;
+        v->origin[0] = -0.5 * (nx - 1) * h;
+        v->origin[1] = v->origin[2] = -0.5 * (ny - 1) * h;
+        oB[0] = -B->mass.bbox[0] + gap * h;
+        rasterise(v, A, oA, 1);
+        rasterise(v, B, oB, 1);
+        vo.split = 0;
+        rc = fit_image(v, &vo, &f, &d, &n, &rep, &st);
+        joined = rep.components == 1;
+        free_shapes(f, n);
+        free(d);
+        f = NULL;
+        d = NULL;
+        n = 0;
+    }
+    CHECK(joined, "the two grains never touched");
+    /* just touching, then pressed 1.5 voxels further (a wider neck) */
+    for (int press = 0; press < 2 && joined; press++) {
+        if (press) {
+            oB[0] -= 1.5 * h;
+            sh_volume_free(v);
+            v = sh_volume_alloc(nx, ny, nz);
+            for (int e = 0; e < 3; e++)
+                v->spacing[e] = h;
+            v->origin[0] = -0.5 * (nx - 1) * h;
+            v->origin[1] = v->origin[2] = -0.5 * (ny - 1) * h;
+            rasterise(v, A, oA, 1);
+            rasterise(v, B, oB, 1);
+        }
+        vo.split = 1;
+        rc = fit_image(v, &vo, &f, &d, &n, &rep, &st);
+        CHECK(rc == SH_OK && n == 2 && rep.splits == 1, "natural contact (press %d): %d "
+              "grains, %d splits: %s", press, n, rep.splits, st.msg);
+        for (int i = 0; i < n && n == 2; i++) {
+            /* match each part to its grain by the side of the contact */
+            const sh_shape *t = f[i]->mass.centroid[0] < 0 ? A : B;
+            const double *o = t == A ? oA : oB;
+            double dc = 0;
+            for (int e = 0; e < 3; e++) {
+                double q = f[i]->mass.centroid[e] - (t->mass.centroid[e] + o[e]);
+                dc += q * q;
+            }
+            /* the watershed cut runs through the contact neck, a few voxels
+             * wide at 28 voxels across: the parts keep their grain's volume
+             * within 3 % and centroid within 1 voxel (the overlap lens of
+             * the pressed pair holds ~ 1 % of a grain) */
+            printf("# natural contact (pressed %.1f voxel) part %d: volume %+.2f %%, "
+                   "centroid off %.2f voxel\n", 1.5 * press, i,
+                   100 * (f[i]->mass.volume / t->mass.volume - 1), sqrt(dc) / h);
+            CHECK(fabs(f[i]->mass.volume / t->mass.volume - 1) < 0.03,
+                  "part %d volume %g vs %g", i, f[i]->mass.volume, t->mass.volume);
+            CHECK(sqrt(dc) < h, "part %d centroid off by %g voxels", i, sqrt(dc) / h);
+        }
+        free_shapes(f, n);
+        free(d);
+        f = NULL;
+        d = NULL;
+        n = 0;
+    }
+    sh_volume_free(v);
+    sh_shape_free(A);
+    sh_shape_free(B);
+}
+
 /* grey image: a smooth ramp across the boundary gives sub-voxel surfaces
  * without smoothing; same volume as the binary path within 1 %. */
 static void test_grey_and_readers(void)
@@ -500,6 +596,7 @@ int main(void)
     sh_init();
     RUN(test_voxel_accuracy);
     RUN(test_hard_cases);
+    RUN(test_touching_real);
     RUN(test_grey_and_readers);
     CHECK_EXIT();
 }
