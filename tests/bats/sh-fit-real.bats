@@ -187,6 +187,46 @@ PY
     done
 }
 
+@test "sh-fit voxels: salt-and-pepper noise and a grain cut by the image border" {
+    # noisy.h5: a ball of radius 10 voxels with 2 % of the voxels flipped;
+    # cut.h5: the same ball shifted so 3 voxels of it lie outside the image
+    "$PYTHON" - <<'PY'
+import numpy as np, h5py
+n = 30
+z, y, x = np.mgrid[0:n, 0:n, 0:n].astype(float)
+b = ((x - 14.5)**2 + (y - 14.5)**2 + (z - 14.5)**2 < 100).astype(np.uint8)
+rng = np.random.default_rng(7)
+flip = rng.random(b.shape) < 0.02
+noisy = np.where(flip, 1 - b, b).astype(np.uint8) * 255
+c = ((x - 7.5)**2 + (y - 14.5)**2 + (z - 14.5)**2 < 100).astype(np.uint8) * 255
+with h5py.File("noisy.h5", "w") as f:
+    f["image"] = noisy
+    f["image"].attrs["voxels"] = b.sum()
+with h5py.File("cut.h5", "w") as f:
+    f["image"] = c
+PY
+    run --separate-stderr "$SH_BIN/sh-fit" noisy.h5 -o n.h5
+    assert_success
+    [[ "$stderr" == *"dropped "*" speck"* ]]
+    [[ "$stderr" == *"filled "*" internal void"* ]]
+    run --separate-stderr "$SH_BIN/sh-fit" cut.h5 -o c.h5
+    assert_success
+    [[ "$stderr" == *"grain reaches the image border"* ]]
+    # noise: the specks go, the pepper inside is filled, and the salt on the
+    # surface adds/removes ~ 2 % of the ~1300 surface voxels either way
+    # (net ~ 0): the volume stays within 1 % of the clean ball's voxel count
+    run "$PYTHON" - <<'PY'
+import h5py
+v0 = float(h5py.File("noisy.h5", "r")["image"].attrs["voxels"])
+v = float(h5py.File("n.h5", "r")["shapes/0/mass/volume"][()])
+assert abs(v / v0 - 1) < 0.01, v / v0 - 1
+g = h5py.File("c.h5", "r")["shapes/0/fit"].attrs
+assert int(g["touches_border"]) == 1
+print("ok")
+PY
+    assert_output "ok"
+}
+
 @test "sh-fit voxels: empty image exits 1 naming it, writes nothing" {
     mkballs
     rm -f balls.*
