@@ -46,7 +46,7 @@ endif
 CFLAGS_ALL := -std=gnu11 $(OPT) $(ARCH_FLAGS) -fopenmp -Wall -Wextra -Werror \
               -Wno-unknown-pragmas -fPIC -Iinclude $(PKG_CFLAGS) \
               -DSH_VERSION_STRING=\"$(VERSION)\" $(CFLAGS)
-LDLIBS_ALL := -Wl,--push-state,--no-as-needed -lblas -Wl,--pop-state $(PKG_LIBS) -llapacke -llapack -lblas -lm -fopenmp $(SAN_LD) $(LDLIBS)
+LDLIBS_ALL := -Wl,--push-state,--no-as-needed -lblas -Wl,--pop-state $(PKG_LIBS) -llapacke -llapack -lblas -lz -lm -fopenmp $(SAN_LD) $(LDLIBS)
 
 LIB_SRC   := $(sort $(wildcard lib/*.c))
 LIB_OBJ   := $(patsubst lib/%.c,$(BUILD)/obj/lib/%.o,$(LIB_SRC))

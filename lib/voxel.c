@@ -11,6 +11,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include <hdf5.h>
+#include <zlib.h>
 #include "shdda/fit.h"
 
 sh_volume *sh_volume_alloc(int nx, int ny, int nz)
@@ -254,6 +255,111 @@ static int tiff_vals(const unsigned char *buf, size_t len, const unsigned char *
     return 0;
 }
 
+/* ---- TIFF chunk decoders (strips or tiles) -------------------------------
+ * Each returns the number of bytes written to out (at most cap), or -1 on
+ * corrupt data. */
+
+/* PackBits (compression 32773) */
+static long unpackbits(const unsigned char *in, size_t n, unsigned char *out,
+                       size_t cap)
+{
+    size_t i = 0, o = 0;
+    while (i < n && o < cap) {
+        int c = (signed char)in[i++];
+        if (c >= 0) {
+            size_t k = (size_t)c + 1;
+            if (i + k > n || o + k > cap)
+                return -1;
+            memcpy(out + o, in + i, k);
+            i += k;
+            o += k;
+        } else if (c != -128) {
+            size_t k = (size_t)(1 - c);
+            if (i >= n || o + k > cap)
+                return -1;
+            memset(out + o, in[i++], k);
+            o += k;
+        }
+    }
+    return (long)o;
+}
+
+/* LZW (compression 5), TIFF 6.0 flavour: MSB-first codes of 9-12 bits,
+ * Clear 256, EOI 257, early change (the width grows one code early). */
+static long unlzw(const unsigned char *in, size_t n, unsigned char *out,
+                  size_t cap)
+{
+    enum { MAXC = 4096 };
+    static __thread unsigned short prefix[MAXC];
+    static __thread unsigned char suffix[MAXC], first[MAXC];
+    static __thread unsigned short length[MAXC];
+    for (int i = 0; i < 256; i++) {
+        prefix[i] = 0xffff;
+        suffix[i] = first[i] = (unsigned char)i;
+        length[i] = 1;
+    }
+    size_t o = 0, bitpos = 0, nbits = 8 * n;
+    int width = 9, next = 258, old = -1;
+    while (bitpos + (size_t)width <= nbits) {
+        int code = 0;
+        for (int b = 0; b < width; b++, bitpos++)
+            code = code << 1 | (in[bitpos >> 3] >> (7 - (bitpos & 7)) & 1);
+        if (code == 257)
+            break;
+        if (code == 256) {
+            width = 9;
+            next = 258;
+            old = -1;
+            continue;
+        }
+        int emit;
+        if (code < next && (code < 256 || code >= 258))
+            emit = code;
+        else if (code == next && old >= 0)
+            emit = -1;               /* KwKwK: old's string + its first */
+        else
+            return -1;
+        if (old >= 0 && next < MAXC) {
+            prefix[next] = (unsigned short)old;
+            first[next] = first[old];
+            suffix[next] = emit >= 0 ? first[emit] : first[old];
+            length[next] = (unsigned short)(length[old] + 1);
+            next++;
+        }
+        int c = emit >= 0 ? emit : next - 1;
+        size_t L = length[c];
+        if (o + L > cap)
+            return -1;
+        for (size_t k = L; k-- > 0;) {
+            out[o + k] = suffix[c];
+            c = prefix[c];
+        }
+        o += L;
+        old = emit >= 0 ? emit : next - 1;
+        if (next + 1 >= (1 << width) && width < 12)
+            width++;
+    }
+    return (long)o;
+}
+
+/* Deflate (compression 8 and 32946), zlib stream */
+static long uninflate(const unsigned char *in, size_t n, unsigned char *out,
+                      size_t cap)
+{
+    z_stream z;
+    memset(&z, 0, sizeof z);
+    if (inflateInit(&z) != Z_OK)
+        return -1;
+    z.next_in = (unsigned char *)in;
+    z.avail_in = (uInt)n;
+    z.next_out = out;
+    z.avail_out = (uInt)cap;
+    int r = inflate(&z, Z_FINISH);
+    long got = (long)(cap - z.avail_out);
+    inflateEnd(&z);
+    return r == Z_STREAM_END || r == Z_OK || r == Z_BUF_ERROR ? got : -1;
+}
+
 int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
 {
     *out = NULL;
@@ -303,6 +409,7 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
             break;
         }
         uint32_t w = 0, h = 0, bps = 1, comp = 1, spp = 1, rps = 0xffffffff, fmt = 1;
+        uint32_t tw = 0, tl = 0, pred = 1, planar = 1;
         uint32_t *so = NULL, *sbc = NULL, nso = 0, nsbc = 0;
         int tiled = 0;
         for (uint32_t e = 0; e < ne; e++) {
@@ -316,24 +423,31 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
             case 277: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) spp = tmp[0]; break;
             case 278: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) rps = tmp[0]; break;
             case 339: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) fmt = tmp[0]; break;
-            case 322: case 323: case 324: case 325: tiled = 1; break;
-            case 273: case 279: {
+            case 284: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) planar = tmp[0]; break;
+            case 317: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) pred = tmp[0]; break;
+            case 322: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) tw = tmp[0]; tiled = 1; break;
+            case 323: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) tl = tmp[0]; tiled = 1; break;
+            case 273: case 279: case 324: case 325: {
                 uint32_t c = tget(ent + 4, 4, be);
                 uint32_t *arr = malloc((c ? c : 1) * sizeof *arr);
                 if (!arr || tiff_vals(buf, len, ent, be, arr, c, &cnt)) {
                     free(arr);
                     break;
                 }
-                if (tag == 273) { free(so); so = arr; nso = c; }
+                if (tag == 273 || tag == 324) { free(so); so = arr; nso = c; }
                 else { free(sbc); sbc = arr; nsbc = c; }
                 break;
             }
             }
         }
         const char *why = NULL;
-        if (tiled) why = "tiled images are not supported (use strips)";
-        else if (comp != 1) why = "compressed (only uncompressed TIFF is read)";
+        if (comp != 1 && comp != 5 && comp != 8 && comp != 32946 && comp != 32773)
+            why = "unsupported compression (none, LZW, Deflate and PackBits are read)";
         else if (spp != 1) why = "not a grey image (samples per pixel != 1)";
+        else if (planar != 1 && planar != 2) why = "bad planar configuration";
+        else if (pred != 1 && pred != 2) why = "unsupported predictor (only horizontal differencing)";
+        else if (pred == 2 && fmt == 3) why = "horizontal predictor on float samples";
+        else if (tiled && (!tw || !tl || tw > 65536 || tl > 65536)) why = "bad tile size";
         else if (bps != 8 && bps != 16 && bps != 32) why = "bits per sample not 8, 16 or 32";
         else if (fmt == 3 && bps != 32) why = "float samples must be 32-bit";
         else if (!w || !h || !so || !sbc || nso != nsbc) why = "missing size or strip tags";
@@ -353,33 +467,96 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
                 val = nv;
             }
             float *pg = val + (size_t)pages * W * H;
-            size_t bpp = bps / 8, got = 0, need = (size_t)W * H;
-            for (uint32_t s = 0; s < nso && got < need; s++) {
+            const size_t bpp = bps / 8, need = (size_t)W * H;
+            /* chunk geometry: strips are W x rps, tiles tw x tl (padded) */
+            const uint32_t cw = tiled ? tw : w;
+            const uint32_t ch = tiled ? tl : (rps && rps < h ? rps : h);
+            const uint32_t across = (w + cw - 1) / cw, down = (h + ch - 1) / ch;
+            const size_t csize = (size_t)cw * ch * bpp;
+            size_t got = 0;
+            unsigned char *chunk = comp == 1 ? NULL : malloc(csize ? csize : 1);
+            if (comp != 1 && !chunk) {
+                rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+                goto page_done;
+            }
+            if ((uint64_t)across * down > nso)
+                rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %u %s for %u",
+                                   path, pages + 1, nso, tiled ? "tiles" : "strips",
+                                   across * down);
+            for (uint32_t s = 0; rc == SH_OK && s < across * down; s++) {
                 if ((uint64_t)so[s] + sbc[s] > len) {
-                    rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: strip beyond "
-                                       "the end of the file", path, pages + 1);
+                    rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %s beyond "
+                                       "the end of the file", path, pages + 1,
+                                       tiled ? "tile" : "strip");
                     break;
                 }
-                size_t n = sbc[s] / bpp;
-                for (size_t i = 0; i < n && got < need; i++, got++) {
-                    uint32_t raw = tget(buf + so[s] + i * bpp, (int)bpp, be);
-                    double x;
-                    if (fmt == 3) {
-                        float fl;
-                        memcpy(&fl, &raw, 4);
-                        x = fl;
-                    } else if (fmt == 2)
-                        x = bps == 8 ? (int8_t)raw : bps == 16 ? (int16_t)raw : (int32_t)raw;
-                    else
-                        x = raw;
-                    pg[got] = (float)x;
+                const uint32_t x0 = (s % across) * cw, y0 = (s / across) * ch;
+                const uint32_t rows = y0 + ch <= h ? ch : h - y0;
+                /* a strip holds only its rows; a tile always tw x tl */
+                const size_t want = tiled ? csize : (size_t)cw * rows * bpp;
+                const unsigned char *src = buf + so[s];
+                long n = (long)sbc[s];
+                if (comp == 5)
+                    n = unlzw(src, sbc[s], chunk, want);
+                else if (comp == 8 || comp == 32946)
+                    n = uninflate(src, sbc[s], chunk, want);
+                else if (comp == 32773)
+                    n = unpackbits(src, sbc[s], chunk, want);
+                if (comp != 1)
+                    src = chunk;
+                if (n < 0 || (size_t)n < want) {
+                    rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %s %u is "
+                                       "corrupt or short (%ld of %zu bytes)", path,
+                                       pages + 1, tiled ? "tile" : "strip", s + 1,
+                                       n < 0 ? 0L : n, want);
+                    break;
                 }
+                if (pred == 2) {
+                    /* horizontal differencing, per row of the chunk; the
+                     * chunk's bytes are copied first when uncompressed */
+                    if (comp == 1) {
+                        if (!chunk && !(chunk = malloc(csize ? csize : 1))) {
+                            rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+                            break;
+                        }
+                        memcpy(chunk, src, want);
+                        src = chunk;
+                    }
+                    for (uint32_t r = 0; r < rows; r++) {
+                        unsigned char *row = chunk + (size_t)r * cw * bpp;
+                        uint32_t prev = tget(row, (int)bpp, be);
+                        for (uint32_t i = 1; i < cw; i++) {
+                            uint32_t cur = tget(row + i * bpp, (int)bpp, be) + prev;
+                            if (bpp == 1) cur &= 0xff;
+                            else if (bpp == 2) cur &= 0xffff;
+                            for (size_t k = 0; k < bpp; k++)
+                                row[i * bpp + k] = (unsigned char)(be ? cur >> (8 * (bpp - 1 - k))
+                                                                      : cur >> (8 * k));
+                            prev = cur;
+                        }
+                    }
+                }
+                for (uint32_t r = 0; r < rows; r++)
+                    for (uint32_t i = 0; i < cw && x0 + i < w; i++) {
+                        uint32_t raw = tget(src + ((size_t)r * cw + i) * bpp, (int)bpp, be);
+                        double x;
+                        if (fmt == 3) {
+                            float fl;
+                            memcpy(&fl, &raw, 4);
+                            x = fl;
+                        } else if (fmt == 2)
+                            x = bps == 8 ? (int8_t)raw : bps == 16 ? (int16_t)raw : (int32_t)raw;
+                        else
+                            x = raw;
+                        pg[(size_t)(y0 + r) * W + x0 + i] = (float)x;
+                        got++;
+                    }
             }
+            free(chunk);
             if (rc == SH_OK && got < need)
                 rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %zu of %zu "
                                    "pixels present", path, pages + 1, got, need);
             pages++;
-            (void)rps;
         }
 page_done:
         free(so);

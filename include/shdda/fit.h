@@ -223,8 +223,9 @@ int sh_volume_read_raw(const char *path, const int dims[3], int type,
  * dataset NULL: the only rank-3 dataset in the file. */
 int sh_volume_read_h5(const char *path, const char *dataset,
                       sh_volume **out, sh_status *st);
-/* Multi-page TIFF, baseline, uncompressed, 8/16/32-bit grey (one page per
- * z slice, all pages of one size), strips or tiles. */
+/* Multi-page TIFF, 8/16/32-bit grey, strips or tiles, uncompressed, LZW,
+ * Deflate or PackBits, horizontal predictor (one page per
+ * z slice, all pages of one size). */
 int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st);
 /* Writers used by tests: raw in the native type, and multi-page TIFF
  * (8 or 16 bit, little-endian). */

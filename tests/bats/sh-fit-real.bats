@@ -227,6 +227,68 @@ PY
     assert_output "ok"
 }
 
+@test "sh-fit voxels: tiled and compressed TIFFs (LZW, Deflate, PackBits, predictor, big-endian)" {
+    # one grey grain image written in seven TIFF layouts by an independent
+    # writer (tests/tiff_writer.py); the reader must give the same voxels, so
+    # the fits are identical bit for bit to the HDF5 copy's
+    "$PYTHON" - "$REPO_ROOT/tests" <<'PY'
+import sys, numpy as np, h5py
+sys.path.insert(0, sys.argv[1])
+from tiff_writer import write_tiff
+n = 30
+z, y, x = np.mgrid[0:n, 0:n - 3, 0:n + 7].astype(float)
+r = np.sqrt((x - 18.2)**2 / 1.3 + (y - 13.1)**2 + (z - 14.6)**2)
+g8 = np.clip(20 + 200 / (1 + np.exp(2.5 * (r - 9))), 0, 255).astype(np.uint8)
+g16 = g8.astype(np.uint16) * 257
+with h5py.File("g8.h5", "w") as f: f["image"] = g8
+with h5py.File("g16.h5", "w") as f: f["image"] = g16
+write_tiff("strips.tif", g8, rows=4)
+write_tiff("tiles.tif", g8, tile=(16, 16))
+write_tiff("lzw.tif", g8, rows=5, comp=5, pred=2)
+write_tiff("lzwtiles16be.tif", g16, tile=(16, 32), comp=5, pred=2, big=True)
+write_tiff("deflate.tif", g16, rows=7, comp=8, pred=2)
+write_tiff("deflatetiles.tif", g8, tile=(32, 16), comp=8)
+write_tiff("packbits.tif", g8, comp=32773)
+# 96 x 96 pages of noise around a ball, one LZW strip per page: the code
+# table fills (4094 entries) and is cleared several times per page
+z, y, x = np.mgrid[0:24, 0:96, 0:96].astype(float)
+rng = np.random.default_rng(3)
+big = (rng.integers(0, 40, x.shape) + 180 * ((x - 47)**2 + (y - 51)**2 + (z - 12)**2 < 64)).astype(np.uint8)
+with h5py.File("big.h5", "w") as f: f["image"] = big
+write_tiff("lzwbig.tif", big, comp=5)
+b = bytearray(open("lzw.tif", "rb").read()); b[20:40] = b"\xff" * 20  # inside strip 1
+open("badlzw.tif", "wb").write(bytes(b))
+PY
+    "$SH_BIN/sh-fit" -q g8.h5 -o ref8.h5
+    "$SH_BIN/sh-fit" -q g16.h5 -o ref16.h5
+    for t in strips tiles lzw deflatetiles packbits; do
+        run --separate-stderr "$SH_BIN/sh-fit" -q $t.tif -o $t.h5
+        assert_success
+    done
+    "$SH_BIN/sh-fit" -q big.h5 -o refbig.h5
+    run --separate-stderr "$SH_BIN/sh-fit" -q lzwbig.tif -o lzwbig.h5
+    assert_success
+    for t in lzwtiles16be deflate; do
+        run --separate-stderr "$SH_BIN/sh-fit" -q $t.tif -o $t.h5
+        assert_success
+    done
+    run "$PYTHON" - <<'PY'
+import h5py, numpy as np
+c = lambda f: h5py.File(f, "r")["shapes/0/coef"][()]
+for t in ("strips", "tiles", "lzw", "deflatetiles", "packbits"):
+    assert np.array_equal(c(t + ".h5"), c("ref8.h5")), t
+for t in ("lzwtiles16be", "deflate"):
+    assert np.array_equal(c(t + ".h5"), c("ref16.h5")), t
+assert np.array_equal(c("lzwbig.h5"), c("refbig.h5")), "lzwbig"
+print("ok")
+PY
+    assert_output "ok"
+    run --separate-stderr "$SH_BIN/sh-fit" badlzw.tif -o bad.h5
+    assert_failure 1
+    [[ "$stderr" == *"badlzw.tif"*"corrupt"* ]]
+    [ ! -e bad.h5 ]
+}
+
 @test "sh-fit voxels: empty image exits 1 naming it, writes nothing" {
     mkballs
     rm -f balls.*
