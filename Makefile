@@ -64,7 +64,7 @@ BENCHES   := $(patsubst bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STATIC    := $(BUILD)/lib/libshdda.a
 SHARED    := $(BUILD)/lib/libshdda.so.$(VERSION)
 
-.PHONY: all deps check-deps test test-normal test-san unit bench demo install clean
+.PHONY: fuzz all deps check-deps test test-normal test-san unit bench demo install clean
 .DELETE_ON_ERROR:
 .SECONDARY:
 
@@ -142,5 +142,19 @@ install: all
 	sed -e 's|@PREFIX@|$(PREFIX)|g' -e 's|@VERSION@|$(VERSION)|g' \
 	  shdda.pc.in > $(DESTDIR)$(PREFIX)/lib/pkgconfig/shdda.pc
 
+# libFuzzer + ASan/UBSan harnesses in fuzz/ (clang; not part of make test):
+#   make fuzz FUZZ=tiff FUZZ_SECONDS=300
+FUZZ         ?= tiff
+FUZZ_SECONDS ?= 120
+fuzz:
+	@mkdir -p build-fuzz/corpus-$(FUZZ)
+	clang -std=gnu11 -O1 -g -fsanitize=fuzzer,address,undefined \
+	    -fno-sanitize-recover=undefined -fopenmp=libgomp -Iinclude $(PKG_CFLAGS) \
+	    -DSH_VERSION_STRING=\"$(VERSION)\" fuzz/fuzz_$(FUZZ).c $(LIB_SRC) \
+	    -o build-fuzz/fuzz_$(FUZZ) $(LDLIBS_ALL) -lgomp
+	/usr/bin/python3 fuzz/make_seeds.py build-fuzz/seeds-$(FUZZ)
+	build-fuzz/fuzz_$(FUZZ) -max_total_time=$(FUZZ_SECONDS) -max_len=4096 \
+	    -timeout=10 build-fuzz/corpus-$(FUZZ) build-fuzz/seeds-$(FUZZ)
+
 clean:
-	rm -rf build build-san
+	rm -rf build build-san build-fuzz

@@ -429,6 +429,8 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
             case 323: if (!tiff_vals(buf, len, ent, be, tmp, 1, &cnt)) tl = tmp[0]; tiled = 1; break;
             case 273: case 279: case 324: case 325: {
                 uint32_t c = tget(ent + 4, 4, be);
+                if ((uint64_t)c > len / 2)   /* each value takes >= 2 bytes */
+                    break;
                 uint32_t *arr = malloc((c ? c : 1) * sizeof *arr);
                 if (!arr || tiff_vals(buf, len, ent, be, arr, c, &cnt)) {
                     free(arr);
@@ -448,17 +450,32 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
         else if (pred != 1 && pred != 2) why = "unsupported predictor (only horizontal differencing)";
         else if (pred == 2 && fmt == 3) why = "horizontal predictor on float samples";
         else if (tiled && (!tw || !tl || tw > 65536 || tl > 65536)) why = "bad tile size";
+        else if (w > (1u << 20) || h > (1u << 20) || (uint64_t)w * h > (1ull << 31))
+            why = "page larger than 2^31 pixels";
         else if (bps != 8 && bps != 16 && bps != 32) why = "bits per sample not 8, 16 or 32";
         else if (fmt == 3 && bps != 32) why = "float samples must be 32-bit";
         else if (!w || !h || !so || !sbc || nso != nsbc) why = "missing size or strip tags";
         else if (W >= 0 && ((int)w != W || (int)h != H)) why = "pages of different sizes";
+        if (!why) {
+            /* no supported coding expands more than ~2700:1 (LZW's longest
+             * string per 12-bit code; Deflate ~1032:1), so a page claiming
+             * more pixels than that is corrupt (checked before allocating) */
+            uint64_t coded = 0;
+            for (uint32_t s = 0; s < nsbc; s++)
+                coded += sbc[s];
+            if ((uint64_t)w * h * (bps / 8) > 4096 * coded + 65536)
+                why = "more pixels than its data can hold";
+        }
         if (why) {
             rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %s", path, pages + 1, why);
         } else {
             W = (int)w;
             H = (int)h;
             if (pages == cap) {
-                cap = cap ? 2 * cap : 64;
+                /* first guess: as many pages as this page's bytes fit in
+                 * the file (not more than 64), then doubling */
+                int guess = (int)(len / ((size_t)W * H * (bps / 8) + 1)) + 1;
+                cap = cap ? 2 * cap : guess < 64 ? guess : 64;
                 float *nv = realloc(val, (size_t)cap * W * H * sizeof *nv);
                 if (!nv) {
                     rc = sh_status_set(st, SH_ENOMEM, "out of memory");
@@ -483,6 +500,7 @@ int sh_volume_read_tiff(const char *path, sh_volume **out, sh_status *st)
                 rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %u %s for %u",
                                    path, pages + 1, nso, tiled ? "tiles" : "strips",
                                    across * down);
+
             for (uint32_t s = 0; rc == SH_OK && s < across * down; s++) {
                 if ((uint64_t)so[s] + sbc[s] > len) {
                     rc = sh_status_set(st, SH_EFORMAT, "%s: page %d: %s beyond "
