@@ -355,6 +355,22 @@ static void test_hard_cases(void)
     sh_shape_free(s);
 }
 
+/* nx x ny x nz image (spacing h, centred on the origin) of grains A and B
+ * translated by oA and oB */
+static sh_volume *two_grains(const sh_shape *A, const double oA[3],
+                             const sh_shape *B, const double oB[3], int nx,
+                             int ny, int nz, double h)
+{
+    sh_volume *v = sh_volume_alloc(nx, ny, nz);
+    for (int e = 0; e < 3; e++)
+        v->spacing[e] = h;
+    v->origin[0] = -0.5 * (nx - 1) * h;
+    v->origin[1] = v->origin[2] = -0.5 * (ny - 1) * h;
+    rasterise(v, A, oA, 1);
+    rasterise(v, B, oB, 1);
+    return v;
+}
+
 /* Two different real grains pressed into natural contact (no contact bar):
  * grain B is moved towards grain A in half-voxel steps until the raster
  * has one component; --all must split it back into the two grains. */
@@ -385,14 +401,8 @@ static void test_touching_real(void)
     double oA[3] = {-A->mass.bbox[1], 0, 0}, oB[3] = {0, 0, 0};
     for (double gap = 1.0; gap > -4.0 && !joined; gap -= 0.5) {
         sh_volume_free(v);
-        v = sh_volume_alloc(nx, ny, nz);
-        for (int e = 0; e < 3; e++)
-            v->spacing[e] = h;
-        v->origin[0] = -0.5 * (nx - 1) * h;
-        v->origin[1] = v->origin[2] = -0.5 * (ny - 1) * h;
         oB[0] = -B->mass.bbox[0] + gap * h;
-        rasterise(v, A, oA, 1);
-        rasterise(v, B, oB, 1);
+        v = two_grains(A, oA, B, oB, nx, ny, nz, h);
         vo.split = 0;
         rc = fit_image(v, &vo, &f, &d, &n, &rep, &st);
         joined = rep.components == 1;
@@ -408,13 +418,7 @@ static void test_touching_real(void)
         if (press) {
             oB[0] -= 1.5 * h;
             sh_volume_free(v);
-            v = sh_volume_alloc(nx, ny, nz);
-            for (int e = 0; e < 3; e++)
-                v->spacing[e] = h;
-            v->origin[0] = -0.5 * (nx - 1) * h;
-            v->origin[1] = v->origin[2] = -0.5 * (ny - 1) * h;
-            rasterise(v, A, oA, 1);
-            rasterise(v, B, oB, 1);
+            v = two_grains(A, oA, B, oB, nx, ny, nz, h);
         }
         vo.split = 1;
         rc = fit_image(v, &vo, &f, &d, &n, &rep, &st);
