@@ -1164,14 +1164,106 @@ done:
     return SH_OK;
 }
 
-static const int *g_bin;
-static const double *g_rad;
-static int cmp_binrad(const void *a, const void *b)
+/* Non-star fraction of a point cloud about c.  With normals: the fraction
+ * of points whose normal faces c.  Without: the fraction of points that
+ * have a neighbour in almost the same direction at a radius a star-shaped
+ * surface of bounded slope cannot reach, |r_i - r_j| > r_ref (L |u_i - u_j|
+ * + tol), with L = 10 (relative slope |grad r| / r_ref up to 10: the flat
+ * and elongated shipped grains reach 3-6 at their rims and tips),
+ * tol = 0.05 (noise) and r_ref the median radius.  A second surface layer
+ * breaks the bound at small angles, a single steep layer does not.
+ * Neighbours are searched in the 3 x 3 blocks of an equal-area direction
+ * grid (bands in cos theta x phi, about 4 points per cell).  Needs nothing
+ * from a fit, so a non-star cloud is refused before fitting.  Measured
+ * (tests/unit/test_fit.c): every shipped grain 0 % at 800 and 20000
+ * points; a dumbbell refused at 1000 to 20000 points. */
+enum { NS_L = 10, NS_TOL100 = 5 };
+static int cloud_nonstar(size_t n, const double *xyz, const double *nrm,
+                         const double c[3], double *frac, int *used)
 {
-    size_t i = *(const size_t *)a, j = *(const size_t *)b;
-    if (g_bin[i] != g_bin[j])
-        return g_bin[i] < g_bin[j] ? -1 : 1;
-    return (g_rad[i] > g_rad[j]) - (g_rad[i] < g_rad[j]);
+    *frac = 0;
+    *used = (int)n;
+    if (!n)
+        return 0;
+    if (nrm) {
+        size_t bad = 0;
+        for (size_t i = 0; i < n; i++) {
+            double v[3] = {xyz[3 * i] - c[0], xyz[3 * i + 1] - c[1], xyz[3 * i + 2] - c[2]};
+            if (dot3(v, nrm + 3 * i) <= 0)
+                bad++;
+        }
+        *frac = (double)bad / (double)n;
+        return 0;
+    }
+    int gz = (int)sqrt((double)n / 8.0);
+    if (gz < 2)
+        gz = 2;
+    const int gp = 2 * gz, nb = gz * gp;
+    double *u = malloc(4 * n * sizeof *u), *rad = malloc(n * sizeof *rad);
+    size_t *start = calloc((size_t)nb + 1, sizeof *start), *ord = malloc(n * sizeof *ord);
+    size_t *fill = malloc((size_t)nb * sizeof *fill);
+    int *bin = malloc(n * sizeof *bin);
+    int rc = -1;
+    if (!u || !rad || !start || !ord || !fill || !bin)
+        goto out;
+    for (size_t i = 0; i < n; i++) {
+        double v[3] = {xyz[3 * i] - c[0], xyz[3 * i + 1] - c[1], xyz[3 * i + 2] - c[2]};
+        double r = sqrt(dot3(v, v));
+        if (r == 0) {
+            v[2] = 1;
+            r = 1e-300;
+        }
+        for (int e = 0; e < 3; e++)
+            u[4 * i + e] = v[e] / r;
+        u[4 * i + 3] = rad[i] = r;
+        double ph = atan2(v[1], v[0]);
+        if (ph < 0)
+            ph += 2 * M_PI;
+        int iz = clampi((int)((u[4 * i + 2] + 1) / 2 * gz), 0, gz - 1);
+        int ip = clampi((int)(ph / (2 * M_PI) * gp), 0, gp - 1);
+        bin[i] = iz * gp + ip;
+        start[bin[i] + 1]++;
+    }
+    for (int b = 0; b < nb; b++)
+        start[b + 1] += start[b];
+    memcpy(fill, start, (size_t)nb * sizeof *fill);
+    for (size_t i = 0; i < n; i++)
+        ord[fill[bin[i]]++] = i;
+    qsort(rad, n, sizeof *rad, cmp_dbl);
+    const double rref = rad[n / 2], tol = NS_TOL100 / 100.0;
+    size_t bad = 0;
+    for (size_t i = 0; i < n; i++) {
+        const double *ui = u + 4 * i;
+        int iz = bin[i] / gp, ip = bin[i] % gp, hit = 0;
+        for (int dz = -1; dz <= 1 && !hit; dz++) {
+            int jz = iz + dz;
+            if (jz < 0 || jz >= gz)
+                continue;
+            for (int dp = -1; dp <= 1 && !hit; dp++) {
+                int b = jz * gp + (ip + dp + gp) % gp;
+                for (size_t k = start[b]; k < start[b + 1]; k++) {
+                    const double *uj = u + 4 * ord[k];
+                    double dx = ui[0] - uj[0], dy = ui[1] - uj[1], dw = ui[2] - uj[2];
+                    double chord = sqrt(dx * dx + dy * dy + dw * dw);
+                    if (fabs(ui[3] - uj[3]) > rref * (NS_L * chord + tol)) {
+                        hit = 1;
+                        break;
+                    }
+                }
+            }
+        }
+        bad += hit;
+    }
+    *frac = (double)bad / (double)n;
+    rc = 0;
+out:
+    free(u);
+    free(rad);
+    free(start);
+    free(ord);
+    free(fill);
+    free(bin);
+    return rc;
 }
 
 int sh_fit_points(size_t n, const double *xyz, const double *nrm,
@@ -1215,7 +1307,28 @@ int sh_fit_points(size_t n, const double *xyz, const double *nrm,
     for (size_t i = 0; i < n; i++)
         for (int e = 0; e < 3; e++)
             c[e] += xyz[3 * i + e] / (double)n;
-    for (int pass = 0; pass < 2; pass++) {
+    /* star-shapedness about the points' mean first: a non-star cloud is
+     * refused before a meaningless fit; again below about the centroid */
+    for (int check = 0; check < 2; check++) {
+        if (cloud_nonstar(n, xyz, nrm, c, &d->nonstar, &d->rays)) {
+            ret = sh_status_set(st, SH_ENOMEM, "out of memory");
+            goto done;
+        }
+        if (d->nonstar > o.max_nonstar) {
+            ret = sh_status_set(st, SH_EINVAL, "not star-shaped about its "
+                                "%s: %.1f%% of the %s (limit %.1f%%); radial "
+                                "parameterisation refused",
+                                check ? "centroid" : "mean point",
+                                100 * d->nonstar,
+                                nrm ? "normals face the centre"
+                                    : "points see a second surface layer in "
+                                      "nearby directions",
+                                100 * o.max_nonstar);
+            goto done;
+        }
+        if (check)
+            break;
+        for (int pass = 0; pass < 2; pass++) {
         /* directions, equal-area bins (bands in z = cos theta x phi) */
         memset(cnt, 0, (size_t)nb * sizeof *cnt);
         for (int b = 0; b < nb; b++) {
@@ -1264,65 +1377,8 @@ int sh_fit_points(size_t n, const double *xyz, const double *nrm,
         }
         if (pass == 0)
             memcpy(c, s->mass.centroid, sizeof c);
-    }
-    memcpy(d->centre, c, sizeof c);
-    /* star-shapedness */
-    {
-        size_t bad = 0;
-        if (nrm) {
-            for (size_t i = 0; i < n; i++) {
-                double v[3] = {xyz[3 * i] - c[0], xyz[3 * i + 1] - c[1], xyz[3 * i + 2] - c[2]};
-                if (dot3(v, nrm + 3 * i) <= 0)
-                    bad++;
-            }
-            d->nonstar = (double)bad / (double)n;
-            d->rays = (int)n;
-        } else {
-            /* radii sorted within each direction bin: a gap of more than
-             * 0.15 r_eq between consecutive radii is a second layer */
-            int occ = 0;
-            size_t *ord = malloc(n * sizeof *ord);
-            double *rad = malloc(n * sizeof *rad);
-            if (!ord || !rad) {
-                free(ord);
-                free(rad);
-                ret = sh_status_set(st, SH_ENOMEM, "out of memory");
-                goto done;
-            }
-            for (size_t i = 0; i < n; i++) {
-                double v[3] = {xyz[3 * i] - c[0], xyz[3 * i + 1] - c[1], xyz[3 * i + 2] - c[2]};
-                rad[i] = sqrt(dot3(v, v));
-                ord[i] = i;
-            }
-            g_bin = bin;
-            g_rad = rad;
-            qsort(ord, n, sizeof *ord, cmp_binrad);
-            for (size_t i = 0; i < n;) {
-                size_t j = i + 1;
-                int gap = 0;
-                while (j < n && bin[ord[j]] == bin[ord[i]]) {
-                    if (rad[ord[j]] - rad[ord[j - 1]] > 0.15 * d->r_eq)
-                        gap = 1;
-                    j++;
-                }
-                occ++;
-                bad += gap;
-                i = j;
-            }
-            free(ord);
-            free(rad);
-            d->nonstar = occ ? (double)bad / occ : 0;
-            d->rays = occ;
         }
-    }
-    if (d->nonstar > o.max_nonstar) {
-        ret = sh_status_set(st, SH_EINVAL, "not star-shaped about its "
-                            "centroid: %.1f%% of the %s (limit %.1f%%); radial "
-                            "parameterisation refused", 100 * d->nonstar,
-                            nrm ? "normals face the centroid"
-                                : "direction bins hold several surface layers",
-                            100 * o.max_nonstar);
-        goto done;
+        memcpy(d->centre, c, sizeof c);
     }
     snprintf(d->method, sizeof d->method, "%s", sh_fit_method_name(method));
     d->lambda = o.lambda;

@@ -527,6 +527,88 @@ static void test_points(void)
     sh_shape_free(s);
 }
 
+/* Dumbbell surface (spheres of radius 1 at x = +-1.6, neck of radius 0.3),
+ * n points uniform by area; rays from its centre at 25-39 degrees from the
+ * axis cross it three times (12.7 % of the directions). */
+static void dumbbell(int n, double *p)
+{
+    int k = 0;
+    while (k < n) {
+        double x, y, z;
+        if (urand() < 0.87) {   /* sphere parts (area 2 x 4 pi minus caps) */
+            double zz = 2 * urand() - 1, a = 2 * M_PI * urand(), q = sqrt(1 - zz * zz);
+            x = (urand() < 0.5 ? -1.6 : 1.6) + zz;
+            y = q * cos(a);
+            z = q * sin(a);
+            if (fabs(x) < 1.6 && y * y + z * z < 0.09)
+                continue;       /* inside the neck */
+        } else {                /* neck outside the spheres */
+            double a = 2 * M_PI * urand();
+            x = 3.2 * urand() - 1.6;
+            y = 0.3 * cos(a);
+            z = 0.3 * sin(a);
+            if ((x + 1.6) * (x + 1.6) + 0.09 < 1 || (x - 1.6) * (x - 1.6) + 0.09 < 1)
+                continue;
+        }
+        p[3 * k] = x;
+        p[3 * k + 1] = y;
+        p[3 * k + 2] = z;
+        k++;
+    }
+}
+
+/* The star-shapedness test of clouds without normals decides the same way
+ * at any density: every shipped grain, sampled uniformly at 800 and 20000
+ * points, is star-shaped (0 %); the dumbbell is refused before any fit,
+ * at 1000 and 20000 points (measured 20-60 % of its points see a second
+ * layer; the limit is 1 %). */
+static void test_points_star_density(void)
+{
+    const int ns[2] = {800, 20000};
+    double *p = malloc(3 * 20000 * sizeof *p);
+    for (int g = 0; g < NGRAINS; g++) {
+        sh_shape *s = load(grains[g], 14);
+        if (!s)
+            continue;
+        sh_eval_ws *ws = sh_eval_ws_alloc(s->N);
+        for (int k = 0; k < 2; k++) {
+            /* directions uniform on the sphere, so denser where the
+             * surface is near the centre: not uniform by area, harder */
+            for (int i = 0; i < ns[k]; i++) {
+                double th = acos(2 * urand() - 1), ph = 2 * M_PI * urand();
+                sh_surf_point sp;
+                sh_shape_eval(s, 0, th, ph, 0, &sp, ws);
+                memcpy(p + 3 * i, sp.x, sizeof sp.x);
+            }
+            sh_shape *f = NULL;
+            sh_fit_diag d;
+            sh_status st;
+            sh_fit_opts o;
+            sh_fit_opts_default(&o);
+            o.N = 8;
+            CHECK(sh_fit_points(ns[k], p, NULL, &o, &f, &d, &st) == SH_OK, "grain %d, %d "
+                  "points: %s", g, ns[k], st.msg);
+            CHECK(d.nonstar == 0, "grain %d, %d points: nonstar %g", g, ns[k], d.nonstar);
+            sh_shape_free(f);
+        }
+        sh_eval_ws_free(ws);
+        sh_shape_free(s);
+    }
+    const int nd[2] = {1000, 20000};
+    for (int k = 0; k < 2; k++) {
+        dumbbell(nd[k], p);
+        sh_shape *f = NULL;
+        sh_fit_diag d;
+        sh_status st;
+        CHECK(sh_fit_points(nd[k], p, NULL, NULL, &f, &d, &st) == SH_EINVAL && !f,
+              "dumbbell of %d points not refused", nd[k]);
+        CHECK(strstr(st.msg, "not star-shaped about its mean point") != NULL, "%s", st.msg);
+        CHECK(d.nonstar > 0.2, "dumbbell nonstar %g", d.nonstar);
+        sh_shape_free(f);
+    }
+    free(p);
+}
+
 int main(void)
 {
     sh_init();
@@ -539,5 +621,6 @@ int main(void)
     RUN(test_open_mesh);
     RUN(test_mesh_cleanup);
     RUN(test_points);
+    RUN(test_points_star_density);
     CHECK_EXIT();
 }
