@@ -8,4 +8,5 @@
 #include "shdda/shape.h"
 #include "shdda/mass.h"
 #include "shdda/io.h"
+#include "shdda/genshape.h"
 #endif

@@ -1,5 +1,12 @@
-/* Grain size bounds, the conservative packing overlap test and packing
- * (random sequential addition, lattice with jitter, explicit positions).
+/* Grain size bounds, the packing overlap tests and packing (random
+ * sequential addition, lattice with random orientations, explicit
+ * positions).
+ *
+ * Grain pairs are decided by pair_clear (below; shdda/scene.h and
+ * docs/FORMATS.md 3.6): inner balls, support-function separating planes,
+ * sampled inner radial tables, then the exact SH test sh_pair_closest of
+ * shdda/pair.h.  The hull cover described next serves the walls and the
+ * region, and sh_hull_disjoint (kept in the API).
  *
  * Rigorous surface bounds.  For a degree-N shape x(u) = sum_k c_k Y_k(u)
  * (u on the unit sphere) and the paper's real SH (each Y_n^m is the real or
@@ -44,6 +51,7 @@
 #include <gsl/gsl_rng.h>
 #include <gsl/gsl_randist.h>
 #include "shdda/scene.h"
+#include "shdda/pair.h"
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -282,7 +290,13 @@ struct sh_hull {
     int nmip;
     int mt[HULL_MAXMIP], mp[HULL_MAXMIP];
     double *mip[HULL_MAXMIP];   /* direction tables, level 0 finest */
+    double *rin_tab;        /* mt[0] x mp[0]: min sampled |x - c| of the
+                               surface points whose direction falls in the
+                               cell (the first ray crossing, approximately
+                               from below); -1 if none */
     double r_outer, r_inner;
+    double r_inner_lo;      /* rigorous: min over the leaf balls of
+                               |x_c - c| - h (0 if that is negative) */
 };
 
 double sh_hull_r_outer(const sh_hull *h) { return h->r_outer; }
@@ -296,6 +310,7 @@ void sh_hull_free(sh_hull *h)
         free(h->cov[l]);
     for (int m = 0; m < HULL_MAXMIP; m++)
         free(h->mip[m]);
+    free(h->rin_tab);
     free(h);
 }
 
@@ -390,7 +405,7 @@ static double hull_cone_max(const sh_hull *h, double th, double ph,
  * direction table; returns the min centre distance (for r_inner) */
 static void cover_level(const sh_shape *s, const double c[3], double T,
                         int nt, int np, double *out, sh_hull *tab_h,
-                        double *rmin, sh_eval_ws *ws)
+                        double *rmin, double *rlo, sh_eval_ws *ws)
 {
     double dt = M_PI / nt, dp = 2 * M_PI / np;
     double *th = malloc(sizeof(double) * np), *ph = malloc(sizeof(double) * np);
@@ -421,7 +436,20 @@ static void cover_level(const sh_shape *s, const double c[3], double T,
             }
             if (d < *rmin)
                 *rmin = d;
+            if (rlo && d - hh < *rlo)
+                *rlo = d - hh;
             if (tab_h) {
+                double a0, b0;
+                dir_of_vec(y, d > 0 ? d : 1, &a0, &b0);
+                int ii = (int)(a0 / (M_PI / tab_h->mt[0])),
+                    jj = (int)(b0 / (2 * M_PI / tab_h->mp[0]));
+                if (ii >= tab_h->mt[0])
+                    ii = tab_h->mt[0] - 1;
+                if (jj >= tab_h->mp[0])
+                    jj = tab_h->mp[0] - 1;
+                double *cell = tab_h->rin_tab + (size_t)ii * tab_h->mp[0] + jj;
+                if (*cell < 0 || d < *cell)
+                    *cell = d;
                 if (d <= hh) {
                     /* all directions */
                     size_t nc = (size_t)tab_h->mt[0] * tab_h->mp[0];
@@ -473,19 +501,22 @@ sh_hull *sh_hull_build(const sh_shape *s, int level, sh_status *st)
         h->nmip = m + 1;
     }
     size_t n0 = (size_t)h->mt[0] * h->mp[0];
+    h->rin_tab = malloc(sizeof(double) * n0);
+    if (!h->rin_tab)
+        goto nomem;
     for (size_t k = 0; k < n0; k++)
-        h->mip[0][k] = -1;
-    double rmin = INFINITY;
+        h->mip[0][k] = h->rin_tab[k] = -1;
+    double rmin = INFINITY, rlo = INFINITY;
     for (int l = 0; l <= level; l++) {
         int nt = h->nt0 << l, np = h->np0 << l;
         h->cov[l] = malloc(sizeof(double) * 4 * (size_t)nt * np);
         if (!h->cov[l])
             goto nomem;
-        cover_level(s, h->c, T, nt, np, h->cov[l], NULL, &rmin, ws);
+        cover_level(s, h->c, T, nt, np, h->cov[l], NULL, &rmin, NULL, ws);
     }
     /* the direction table from a cover twice finer than the leaves */
     cover_level(s, h->c, T, h->nt0 << (level + 1), h->np0 << (level + 1),
-                NULL, h, &rmin, ws);
+                NULL, h, &rmin, &rlo, ws);
     double mx = 0;
     for (size_t k = 0; k < n0; k++)
         if (h->mip[0][k] > mx)
@@ -506,6 +537,10 @@ sh_hull *sh_hull_build(const sh_shape *s, int level, sh_status *st)
             }
     h->r_outer = mx;
     h->r_inner = rmin;
+    h->r_inner_lo = rlo > 0 ? rlo : 0;
+    for (size_t k = 0; k < n0; k++)
+        if (h->rin_tab[k] < 0)
+            h->rin_tab[k] = h->r_inner_lo;
     sh_eval_ws_free(ws);
     return h;
 nomem:
@@ -944,11 +979,49 @@ static int grid_add(grid *g, int id, const double x[3])
 typedef struct pctx {
     sh_scene *sc;
     sh_hull **hull;     /* per scene shape (NULL until needed) */
+    sh_pair_shape **ps; /* per scene shape, with hull (exact pair test) */
+    sh_pair_ws *pw;     /* workspace of the exact test (degree max_N) */
+    int max_N;
+    double *Rm;         /* 9 per body: rotation matrix of its pose */
+    int cap_R;
     grid g;
     double rmax_world;  /* largest bounding radius of any body (m) */
     double gap;
-    long exact_tests;
+    long exact_tests;   /* sh_pair_closest calls */
+    long cheap_accept, cheap_reject, exact_overlap;
 } pctx;
+
+static void pctx_free(pctx *c)
+{
+    if (c->hull)
+        for (int i = 0; i < c->sc->n_shapes; i++)
+            sh_hull_free(c->hull[i]);
+    if (c->ps)
+        for (int i = 0; i < c->sc->n_shapes; i++)
+            sh_pair_shape_free(c->ps[i]);
+    free(c->hull);
+    free(c->ps);
+    sh_pair_ws_free(c->pw);
+    free(c->Rm);
+    grid_free(&c->g);
+}
+
+/* rotation matrix of body i, kept in c->Rm */
+static int pctx_set_R(pctx *c, int i)
+{
+    if (i >= c->cap_R) {
+        int nc = c->cap_R > 0 ? 2 * c->cap_R : 1024;
+        while (nc <= i)
+            nc *= 2;
+        double *nr = realloc(c->Rm, sizeof(double) * 9 * (size_t)nc);
+        if (!nr)
+            return -1;
+        c->Rm = nr;
+        c->cap_R = nc;
+    }
+    sh_quat_to_mat(c->sc->bodies[i].pose.q, c->Rm + 9 * (size_t)i);
+    return 0;
+}
 
 static int ensure_hulls(pctx *c, const int *need, int n, int level,
                         int nthreads, sh_status *st)
@@ -964,7 +1037,9 @@ static int ensure_hulls(pctx *c, const int *need, int n, int level,
             continue;
         sh_status s1;
         sh_hull *h = sh_hull_build(c->sc->shapes[i], level, &s1);
-        if (!h) {
+        sh_pair_shape *ps = h ? sh_pair_shape_alloc(c->sc->shapes[i], &s1)
+                              : NULL;
+        if (!h || !ps) {
 #pragma omp critical
             {
                 if (!err) {
@@ -974,11 +1049,177 @@ static int ensure_hulls(pctx *c, const int *need, int n, int level,
             }
         }
         c->hull[i] = h;
+        c->ps[i] = ps;
     }
     if (err)
         return sh_status_set(st, first.code ? first.code : SH_ENOMEM, "%s",
                              first.msg);
+    int mx = 0;
+    for (int i = 0; i < c->sc->n_shapes; i++)
+        if (c->hull[i] && c->sc->shapes[i]->N > mx)
+            mx = c->sc->shapes[i]->N;
+    if (mx > c->max_N || !c->pw) {
+        sh_pair_ws_free(c->pw);
+        c->max_N = mx;
+        if (!(c->pw = sh_pair_ws_alloc(mx)))
+            return sh_status_set(st, SH_ENOMEM, "out of memory");
+    }
     return SH_OK;
+}
+
+/* sampled inner radial function of a hull in body-frame direction v
+ * (unit) */
+static double rin_dir(const sh_hull *h, const double v[3])
+{
+    double th, ph;
+    dir_of_vec(v, 1.0, &th, &ph);
+    int i = (int)(th / (M_PI / h->mt[0])), j = (int)(ph / (2 * M_PI / h->mp[0]));
+    if (i >= h->mt[0])
+        i = h->mt[0] - 1;
+    if (j >= h->mp[0])
+        j = h->mp[0] - 1;
+    return h->rin_tab[(size_t)i * h->mp[0] + j];
+}
+
+/* Bodies a and b (shapes sa, sb, poses, rotation matrices), centres d2
+ * apart squared, already inside each other's bounding spheres.  1: proven
+ * disjoint with clearance >= gap; 0: overlap, too close or not proven.
+ * (1) separating plane normal to the centre line from the support
+ * functions (sh_pair_support, upper bounds): accept; (2) the centre-line
+ * segments inside the bodies (sampled inner radial tables) meet: reject;
+ * (3) the exact SH surface test sh_pair_closest: accept iff no surface
+ * points are within gap (+ 1e-9 size) of each other and neither body can
+ * contain the other. */
+static int pair_clear(pctx *c, int sa, const sh_pose *pa, const double *Ra,
+                      int sb, const sh_pose *pb, const double *Rb, double d2)
+{
+    const sh_hull *ha = c->hull[sa], *hb = c->hull[sb];
+    double d = sqrt(d2);
+    if (!(d > 0))
+        return 0;
+    double u[3] = {(pb->pos[0] - pa->pos[0]) / d, (pb->pos[1] - pa->pos[1]) / d,
+                   (pb->pos[2] - pa->pos[2]) / d};
+    double ua[3], ub[3];
+    for (int k = 0; k < 3; k++) {
+        ua[k] = Ra[k] * u[0] + Ra[3 + k] * u[1] + Ra[6 + k] * u[2];
+        ub[k] = -(Rb[k] * u[0] + Rb[3 + k] * u[1] + Rb[6 + k] * u[2]);
+    }
+    double hA = pa->scale * sh_pair_support(c->ps[sa], ua),
+           hB = pb->scale * sh_pair_support(c->ps[sb], ub);
+    if (hA + hB + c->gap < d) {
+        c->cheap_accept++;
+        return 1;
+    }
+    double ra = pa->scale * rin_dir(ha, ua), rb = pb->scale * rin_dir(hb, ub);
+    if (ra + rb + c->gap > d) {
+        c->cheap_reject++;
+        return 0;
+    }
+    /* (1b) separating planes in other directions: hill-climb the margin
+     * m(n) = (pb - pa).n - h_A(n) - h_B(-n) from the centre line */
+    {
+        double dv[3] = {pb->pos[0] - pa->pos[0], pb->pos[1] - pa->pos[1],
+                        pb->pos[2] - pa->pos[2]};
+        double n[3] = {u[0], u[1], u[2]}, best = d - hA - hB;
+        double e1[3], e2[3];
+        /* orthonormal frame about u */
+        double t[3] = {fabs(u[0]) < 0.9 ? 1 : 0, fabs(u[0]) < 0.9 ? 0 : 1, 0};
+        double dt = t[0] * u[0] + t[1] * u[1];
+        for (int k = 0; k < 3; k++)
+            e1[k] = t[k] - dt * u[k];
+        double ne = sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]);
+        for (int k = 0; k < 3; k++)
+            e1[k] /= ne;
+        e2[0] = u[1] * e1[2] - u[2] * e1[1];
+        e2[1] = u[2] * e1[0] - u[0] * e1[2];
+        e2[2] = u[0] * e1[1] - u[1] * e1[0];
+        double step = 0.3;
+        for (int it = 0; it < 12 && step > 0.01; it++) {
+            int improved = 0;
+            for (int q = 0; q < 4; q++) {
+                double a1 = (q == 0 ? step : q == 1 ? -step : 0),
+                       a2 = (q == 2 ? step : q == 3 ? -step : 0);
+                double m[3], mm = 0;
+                for (int k = 0; k < 3; k++) {
+                    m[k] = n[k] + a1 * e1[k] + a2 * e2[k];
+                    mm += m[k] * m[k];
+                }
+                mm = sqrt(mm);
+                for (int k = 0; k < 3; k++)
+                    m[k] /= mm;
+                double va[3], vb[3];
+                for (int k = 0; k < 3; k++) {
+                    va[k] = Ra[k] * m[0] + Ra[3 + k] * m[1] + Ra[6 + k] * m[2];
+                    vb[k] = -(Rb[k] * m[0] + Rb[3 + k] * m[1] +
+                              Rb[6 + k] * m[2]);
+                }
+                double marg = dv[0] * m[0] + dv[1] * m[1] + dv[2] * m[2] -
+                              pa->scale * sh_pair_support(c->ps[sa], va) -
+                              pb->scale * sh_pair_support(c->ps[sb], vb);
+                if (marg > best) {
+                    best = marg;
+                    memcpy(n, m, sizeof n);
+                    improved = 1;
+                    break;
+                }
+            }
+            if (best > c->gap) {
+                c->cheap_accept++;
+                return 1;
+            }
+            if (!improved)
+                step /= 2;
+        }
+    }
+    /* (2b) a point of A's level-0 surface cover inside B's sampled inner
+     * radial function: overlap */
+    {
+        double M[9], t[3];
+        rel_transform(pa, pb, M, t);
+        for (int pass = 0; pass < 2; pass++) {
+            const sh_hull *h1 = pass ? hb : ha, *h2 = pass ? ha : hb;
+            if (pass)
+                rel_transform(pb, pa, M, t);
+            int nn = h1->nt0 * h1->np0;
+            for (int q = 0; q < nn; q++) {
+                const double *cc = h1->cov[0] + 4 * (size_t)q;
+                double y[3];
+                for (int r = 0; r < 3; r++)
+                    y[r] = M[3 * r] * cc[0] + M[3 * r + 1] * cc[1] +
+                           M[3 * r + 2] * cc[2] + t[r];
+                double dy = sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+                if (!(dy > 0))
+                    continue;
+                double v[3] = {y[0] / dy, y[1] / dy, y[2] / dy};
+                if (dy < rin_dir(h2, v)) {
+                    c->cheap_reject++;
+                    return 0;
+                }
+            }
+        }
+    }
+    double RA = pa->scale * ha->r_outer, RB = pb->scale * hb->r_outer;
+    /* nesting: B inside A needs the ball (pb, r_inner_lo B) inside the
+     * ball (pa, RA) */
+    if (d + pb->scale * hb->r_inner_lo <= RA ||
+        d + pa->scale * ha->r_inner_lo <= RB)
+        return 0;
+    c->exact_tests++;
+    sh_pair_body A, B;
+    if (sh_pair_body_set(&A, c->sc->shapes[sa], c->ps[sa], pa, NULL) ||
+        sh_pair_body_set(&B, c->sc->shapes[sb], c->ps[sb], pb, NULL))
+        return 0;
+    double size = fmax(RA, RB);
+    sh_pair_opts o;
+    sh_pair_opts_default(&o, size);
+    sh_pair_contact ct;
+    int found = 1;
+    if (sh_pair_closest(&A, &B, c->gap + 1e-9 * size, &o, &ct, &found, c->pw,
+                        NULL))
+        return 0;
+    if (found)
+        c->exact_overlap++;
+    return !found;
 }
 
 /* candidate body b vs bodies in the grid: -1 ok, else index of a body it
@@ -987,6 +1228,8 @@ static int check_neighbours(pctx *c, const sh_pose *pb, int shape,
                             int skip_upto)
 {
     const sh_hull *hb = c->hull[shape];
+    double Rb[9];
+    sh_quat_to_mat(pb->q, Rb);
     double reach = pb->scale * hb->r_outer + c->rmax_world + c->gap;
     int r = (int)ceil(reach / c->g.cell);
     int ci = grid_coord(&c->g, 0, pb->pos[0]), cj = grid_coord(&c->g, 1, pb->pos[1]),
@@ -1014,12 +1257,12 @@ static int check_neighbours(pctx *c, const sh_pose *pb, int shape,
                                 ob->pose.scale * ho->r_outer + c->gap;
                     if (d2 > rs * rs)
                         continue;
-                    double ri = pb->scale * hb->r_inner +
-                                ob->pose.scale * ho->r_inner;
+                    double ri = pb->scale * hb->r_inner_lo +
+                                ob->pose.scale * ho->r_inner_lo;
                     if (d2 < ri * ri)
                         return o;
-                    c->exact_tests++;
-                    if (!sh_hull_disjoint(hb, pb, ho, &ob->pose, c->gap))
+                    if (!pair_clear(c, shape, pb, Rb, ob->shape, &ob->pose,
+                                    c->Rm + 9 * (size_t)o, d2))
                         return o;
                 }
             }
@@ -1251,7 +1494,7 @@ static int commit(pctx *c, const sh_body *b, sh_status *st)
     int rc = sh_scene_add_body(c->sc, b, &idx, st);
     if (rc)
         return rc;
-    if (grid_add(&c->g, idx, b->pose.pos) < 0)
+    if (grid_add(&c->g, idx, b->pose.pos) < 0 || pctx_set_R(c, idx) < 0)
         return sh_status_set(st, SH_ENOMEM, "out of memory");
     double r = b->pose.scale * c->hull[b->shape]->r_outer;
     if (r > c->rmax_world)
@@ -1276,6 +1519,7 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
     c.sc = sc;
     c.gap = o->gap;
     c.hull = calloc((size_t)sc->n_shapes + 1, sizeof *c.hull);
+    c.ps = calloc((size_t)sc->n_shapes + 1, sizeof *c.ps);
     int *need = malloc(sizeof(int) * ((size_t)sc->n_shapes + 1));
     gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
     grain *gr = NULL;
@@ -1283,7 +1527,8 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
     double *rsamp = calloc((size_t)sc->n_shapes + 1, sizeof(double));
     const sh_region *reg = NULL;
     double vreg = 0;
-    if (!c.hull || !need || !rng || !rsamp) {
+    double *skip = NULL;    /* lattice: skipped nodes */
+    if (!c.hull || !c.ps || !need || !rng || !rsamp) {
         rc = sh_status_set(st, SH_ENOMEM, "out of memory");
         goto done;
     }
@@ -1448,6 +1693,10 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
         }
         for (int i = 0; i < sc->n_bodies; i++) {
             grid_add(&c.g, i, sc->bodies[i].pose.pos);
+            if (pctx_set_R(&c, i) < 0) {
+                rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+                goto done;
+            }
             c.rmax_world = fmax(c.rmax_world,
                                 sc->bodies[i].pose.scale *
                                     c.hull[sc->bodies[i].shape]->r_outer);
@@ -1514,10 +1763,18 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
         }
         R.complete = 1;
     } else if (o->place == SH_PACK_LATTICE) {
-        /* simple cubic lattice over the region's bounding box, spacing
-         * a = (V / n)^(1/3) reduced until enough nodes fall in the region */
-        double a = cbrt(vreg / (double)(ng > 0 ? ng : 1));
-        double lo[3], hi[3];
+        /* Rectangular lattice inset from the region's bounding box by the
+         * largest grain's equivalent radius m (so grains near the faces can
+         * fit), n_d nodes per axis at spacing a_d = (L_d - 2m)/(n_d - 1),
+         * counts grown on the axis of largest spacing until the nodes in
+         * the region number at least the grains plus 3 % spare (nodes where
+         * no tried orientation fits are skipped).  Each node tries up to
+         * LAT_TRIES random orientations (and jitters), each verified by the
+         * overlap tests; the first that fits is kept. */
+        enum { LAT_TRIES = 60 };
+        double lo[3], hi[3], m = 0;
+        for (long k = 0; k < ng; k++)
+            m = fmax(m, cbrt(3 * gr[k].vol / (4 * M_PI)));
         if (reg->kind == SH_REGION_BOX) {
             memcpy(lo, reg->lo, sizeof lo);
             memcpy(hi, reg->hi, sizeof hi);
@@ -1529,44 +1786,80 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
             lo[2] = reg->centre[2];
             hi[2] = reg->centre[2] + reg->height;
         }
+        double L[3], sp[3];
+        int nn[3];
+        for (int d = 0; d < 3; d++) {
+            L[d] = hi[d] - lo[d] - 2 * m;
+            if (L[d] < 0)
+                L[d] = 0;
+        }
+        long need_nodes = ng + (long)ceil(0.03 * (double)ng);
+        double a0 = cbrt(vreg / (double)(need_nodes > 0 ? need_nodes : 1));
+        for (int d = 0; d < 3; d++)
+            nn[d] = L[d] > 0 ? (int)floor(L[d] / a0) + 1 : 1;
         long nodes = 0;
-        int nx = 0, ny = 0, nz = 0;
-        for (int it = 0; it < 200; it++) {
-            nx = (int)floor((hi[0] - lo[0]) / a);
-            ny = (int)floor((hi[1] - lo[1]) / a);
-            nz = (int)floor((hi[2] - lo[2]) / a);
+        for (int it = 0; it < 100000; it++) {
+            for (int d = 0; d < 3; d++)
+                sp[d] = nn[d] > 1 ? L[d] / (nn[d] - 1) : 0;
             nodes = 0;
-            for (int k = 0; k < nz; k++)
-                for (int j = 0; j < ny; j++)
-                    for (int i = 0; i < nx; i++) {
-                        double x = lo[0] + (i + 0.5) * a, y = lo[1] + (j + 0.5) * a;
+            for (int kz = 0; kz < nn[2]; kz++)
+                for (int jy = 0; jy < nn[1]; jy++)
+                    for (int ix = 0; ix < nn[0]; ix++) {
+                        double x = lo[0] + m + ix * sp[0],
+                               y = lo[1] + m + jy * sp[1];
                         if (reg->kind == SH_REGION_CYLINDER &&
                             hypot(x - reg->centre[0], y - reg->centre[1]) >
-                                reg->radius)
+                                reg->radius - m)
                             continue;
                         nodes++;
                     }
-            if (nodes >= ng)
+            if (nodes >= need_nodes || nodes >= 100000000L)
                 break;
-            a *= 0.99;
+            int dm = -1;
+            for (int d = 0; d < 3; d++)
+                if (L[d] > 0 && (dm < 0 || sp[d] > sp[dm] || nn[dm] == 1))
+                    dm = d;
+            if (dm < 0)
+                break;
+            nn[dm]++;
         }
-        long k = 0;
-        for (int kz = 0; kz < nz && k < ng; kz++)
-            for (int jy = 0; jy < ny && k < ng; jy++)
-                for (int ix = 0; ix < nx && k < ng; ix++) {
-                    double x0[3] = {lo[0] + (ix + 0.5) * a, lo[1] + (jy + 0.5) * a,
-                                    lo[2] + (kz + 0.5) * a};
+        double amin = INFINITY;
+        for (int d = 0; d < 3; d++)
+            if (nn[d] > 1)
+                amin = fmin(amin, sp[d]);
+        if (!isfinite(amin))
+            amin = 0;
+        long k = 0, skipped = 0, cap_skip = 0;
+        int last_why = 0;
+        for (int kz = 0; kz < nn[2] && k < ng; kz++)
+            for (int jy = 0; jy < nn[1] && k < ng; jy++)
+                for (int ix = 0; ix < nn[0] && k < ng; ix++) {
+                    double x0[3] = {lo[0] + m + ix * sp[0],
+                                    lo[1] + m + jy * sp[1],
+                                    lo[2] + m + kz * sp[2]};
                     if (reg->kind == SH_REGION_CYLINDER &&
                         hypot(x0[0] - reg->centre[0], x0[1] - reg->centre[1]) >
-                            reg->radius)
+                            reg->radius - m)
                         continue;
                     b.shape = gr[k].shape;
                     b.pose.scale = gr[k].scale;
                     int ok = 0, who = -1, why = 0;
-                    for (int t = 0; t < 20 && !ok; t++) {
-                        for (int d = 0; d < 3; d++)
-                            b.pose.pos[d] = x0[d] + o->jitter * a *
+                    int idx3[3] = {ix, jy, kz}, face = 0;
+                    for (int t = 0; t < LAT_TRIES && !ok; t++) {
+                        if (why == 2)
+                            face = 1;
+                        for (int d = 0; d < 3; d++) {
+                            b.pose.pos[d] = x0[d] + o->jitter * amin *
                                                         (2 * gsl_rng_uniform(rng) - 1);
+                            /* a node on a face of the lattice whose grain
+                             * has touched the region: after 10 tries, move
+                             * it inwards, up to 0.45 spacings */
+                            double f = t < 10 ? 0 : 0.45 * (t - 9) / (LAT_TRIES - 10);
+                            if (face && idx3[d] == 0 && nn[d] > 1)
+                                b.pose.pos[d] += f * sp[d];
+                            if (face && idx3[d] == nn[d] - 1 && nn[d] > 1)
+                                b.pose.pos[d] -= f * sp[d];
+                        }
                         if (o->random_orientation)
                             random_quat(rng, b.pose.q);
                         else {
@@ -1575,22 +1868,26 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
                         }
                         R.attempts++;
                         ok = try_place(&c, &b, reg, &who, &why);
+                        if (!o->random_orientation && o->jitter == 0)
+                            break;  /* every try would be the same */
                     }
                     if (!ok) {
-                        R.fraction = vreg > 0 ? R.solids_volume / vreg : 0;
-                        rc = sh_status_set(st, SH_ENOCONV,
-                                           "lattice: grain %ld (lattice spacing "
-                                           "%g m, grain size %g m) does not fit "
-                                           "%s: placed %ld of %ld grains, solid "
-                                           "fraction %.4f",
-                                           k, a,
-                                           2 * gr[k].scale *
-                                               c.hull[gr[k].shape]->r_outer,
-                                           why == 2 ? "in the region"
-                                           : why == 1 ? "beside its neighbours"
-                                                      : "between the walls",
-                                           R.placed, ng, R.fraction);
-                        goto done;
+                        if (skipped >= cap_skip) {
+                            long ncap = cap_skip ? 2 * cap_skip : 256;
+                            double *nsk = realloc(skip, sizeof(double) * 3 *
+                                                            (size_t)ncap);
+                            if (!nsk) {
+                                rc = sh_status_set(st, SH_ENOMEM,
+                                                   "out of memory");
+                                goto done;
+                            }
+                            skip = nsk;
+                            cap_skip = ncap;
+                        }
+                        memcpy(skip + 3 * skipped, x0, sizeof x0);
+                        skipped++;
+                        last_why = why;
+                        continue;
                     }
                     if ((rc = commit(&c, &b, st)))
                         goto done;
@@ -1598,12 +1895,50 @@ int sh_pack(sh_scene *sc, const int *ids, int n_ids, const sh_pack_opts *o,
                     R.solids_volume += gr[k].vol;
                     k++;
                 }
+        /* second pass: the skipped nodes (holes in the lattice), with
+         * LAT_TRIES2 tries each jittered by up to 0.3 spacings */
+        enum { LAT_TRIES2 = 200 };
+        for (long q = 0; q < skipped && k < ng; q++) {
+            b.shape = gr[k].shape;
+            b.pose.scale = gr[k].scale;
+            int ok = 0, who = -1, why = 0;
+            for (int t = 0; t < LAT_TRIES2 && !ok; t++) {
+                for (int d = 0; d < 3; d++)
+                    b.pose.pos[d] = skip[3 * q + d] + 0.3 * amin *
+                                                          (2 * gsl_rng_uniform(rng) - 1);
+                if (o->random_orientation)
+                    random_quat(rng, b.pose.q);
+                else {
+                    b.pose.q[0] = 1;
+                    b.pose.q[1] = b.pose.q[2] = b.pose.q[3] = 0;
+                }
+                R.attempts++;
+                ok = try_place(&c, &b, reg, &who, &why);
+            }
+            if (!ok) {
+                last_why = why;
+                continue;
+            }
+            if ((rc = commit(&c, &b, st)))
+                goto done;
+            R.placed++;
+            R.solids_volume += gr[k].vol;
+            k++;
+        }
         if (k < ng) {
             R.fraction = vreg > 0 ? R.solids_volume / vreg : 0;
             rc = sh_status_set(st, SH_ENOCONV,
-                               "lattice: only %ld nodes for %ld grains: "
-                               "placed %ld, solid fraction %.4f",
-                               nodes, ng, R.placed, R.fraction);
+                               "lattice: %ld nodes (spacing %g m, grain size "
+                               "%g m), %ld where no orientation fits %s "
+                               "(even jittered): "
+                               "placed %ld of %ld grains, solid fraction %.4f",
+                               nodes, amin,
+                               2 * gr[0].scale * c.hull[gr[0].shape]->r_outer,
+                               skipped,
+                               last_why == 2 ? "in the region"
+                               : last_why == 1 ? "beside its neighbours"
+                                               : "between the walls",
+                               R.placed, ng, R.fraction);
             goto done;
         }
         R.complete = 1;
@@ -1674,16 +2009,16 @@ done:
     R.region_volume = vreg;
     R.fraction = vreg > 0 ? R.solids_volume / vreg : 0;
     R.exact_tests = c.exact_tests;
+    R.exact_overlaps = c.exact_overlap;
+    R.cheap_accepts = c.cheap_accept;
+    R.cheap_rejects = c.cheap_reject;
     if (rep)
         *rep = R;
-    if (c.hull)
-        for (int i = 0; i < sc->n_shapes; i++)
-            sh_hull_free(c.hull[i]);
-    free(c.hull);
+    pctx_free(&c);
+    free(skip);
     free(need);
     free(gr);
     free(rsamp);
-    grid_free(&c.g);
     gsl_rng_free(rng);
     if (rc == SH_OK)
         sh_status_clear(st);
@@ -1701,9 +2036,10 @@ int sh_scene_check_overlaps(const sh_scene *sc, double gap, sh_status *st)
     c.sc = (sh_scene *)sc;
     c.gap = gap;
     c.hull = calloc((size_t)sc->n_shapes + 1, sizeof *c.hull);
+    c.ps = calloc((size_t)sc->n_shapes + 1, sizeof *c.ps);
     int *need = malloc(sizeof(int) * ((size_t)sc->n_shapes + 1));
     int rc = SH_OK;
-    if (!c.hull || !need) {
+    if (!c.hull || !c.ps || !need) {
         rc = sh_status_set(st, SH_ENOMEM, "out of memory");
         goto done;
     }
@@ -1747,14 +2083,14 @@ int sh_scene_check_overlaps(const sh_scene *sc, double gap, sh_status *st)
             goto done;
         }
         grid_add(&c.g, i, b->pose.pos);
+        if (pctx_set_R(&c, i) < 0) {
+            rc = sh_status_set(st, SH_ENOMEM, "out of memory");
+            goto done;
+        }
     }
 done:
-    if (c.hull)
-        for (int i = 0; i < sc->n_shapes; i++)
-            sh_hull_free(c.hull[i]);
-    free(c.hull);
+    pctx_free(&c);
     free(need);
-    grid_free(&c.g);
     if (rc == SH_OK)
         sh_status_clear(st);
     return rc;

@@ -700,6 +700,69 @@ int sh_scene_add_polygon(sh_scene *sc, int n, const double *vert,
     return SH_OK;
 }
 
+int sh_scene_add_mesh(sh_scene *sc, int nv, const double *v, int nt,
+                      const int *tri, int flip, int material,
+                      const char *desc, int *skipped, sh_status *st)
+{
+    if (!sc || (nv > 0 && !v) || (nt > 0 && !tri))
+        return sh_status_set(st, SH_EUSAGE, "sh_scene_add_mesh: NULL");
+    if (skipped)
+        *skipped = 0;
+    int rc = mat_ok(sc, material, st);
+    if (rc)
+        return rc;
+    if (nt < 1)
+        return sh_status_set(st, SH_EINVAL, "mesh wall: no triangles");
+    for (int i = 0; i < 3 * nv; i++)
+        if (!isfinite(v[i]))
+            return sh_status_set(st, SH_EINVAL, "mesh wall: vertex %d is not "
+                                 "finite", i / 3);
+    char d[160];
+    snprintf(d, sizeof d, "%s", desc ? desc : "triangle mesh");
+    if ((rc = begin_group(sc, "mesh", d, st)))
+        return rc;
+    int skip = 0;
+    for (int k = 0; k < nt; k++) {
+        int a = tri[3 * k], b = tri[3 * k + (flip ? 2 : 1)],
+            c = tri[3 * k + (flip ? 1 : 2)];
+        if (a < 0 || b < 0 || c < 0 || a >= nv || b >= nv || c >= nv) {
+            drop_group(sc);
+            return sh_status_set(st, SH_EINVAL, "mesh wall: triangle %d has "
+                                 "vertex index outside 0..%d", k, nv - 1);
+        }
+        double t[9];
+        memcpy(t, v + 3 * (size_t)a, 3 * sizeof(double));
+        memcpy(t + 3, v + 3 * (size_t)b, 3 * sizeof(double));
+        memcpy(t + 6, v + 3 * (size_t)c, 3 * sizeof(double));
+        double e1[3], e2[3], cr[3], l2 = 0;
+        for (int q = 0; q < 3; q++) {
+            e1[q] = t[3 + q] - t[q];
+            e2[q] = t[6 + q] - t[q];
+            l2 = fmax(l2, fmax(e1[q] * e1[q], e2[q] * e2[q]));
+        }
+        cr[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        cr[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        cr[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        double ar = sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]);
+        if (!(ar > 1e-12 * l2)) {
+            skip++;
+            continue;
+        }
+        if ((rc = add_polygon_prim(sc, 3, t, material, st))) {
+            drop_group(sc);
+            return rc;
+        }
+    }
+    if (skipped)
+        *skipped = skip;
+    if (sc->groups[sc->n_groups - 1].count == 0) {
+        drop_group(sc);
+        return sh_status_set(st, SH_EINVAL, "mesh wall: every triangle has "
+                             "zero area");
+    }
+    return SH_OK;
+}
+
 int sh_scene_add_box(sh_scene *sc, const double c[3], const double L[3],
                      int open_top, int material, sh_status *st)
 {

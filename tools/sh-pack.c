@@ -7,6 +7,10 @@
 #include <string.h>
 #include "cli.h"
 #include "shdda/scene.h"
+#include "shdda/genshape.h"
+#include "shdda/fit.h"
+#include <limits.h>
+#include <unistd.h>
 
 enum {
     OPT_SHAPE = CLI_OPT_TOOL, OPT_SCENE, OPT_UNIT, OPT_ESD, OPT_SIZES,
@@ -15,13 +19,16 @@ enum {
     OPT_MAXATT, OPT_WALLBOX, OPT_OPENTOP, OPT_HOURGLASS, OPT_PLANE,
     OPT_WALLVEL, OPT_MATERIAL, OPT_WALLMAT, OPT_VELOCITY, OPT_GRAVITY, OPT_DT,
     OPT_STEPS, OPT_OUTEVERY, OPT_CKEVERY, OPT_DCONTACT, OPT_DOVERLAP,
-    OPT_SOLVER, OPT_NEWMARK, OPT_FIXED
+    OPT_SOLVER, OPT_NEWMARK, OPT_FIXED, OPT_GENERATE, OPT_LIKE, OPT_GENDEG, OPT_WALLMESH,
+    OPT_FLIPMESH, OPT_MESHIO
 };
 
 #define MAXW 32
 
 typedef struct wall_req {
-    int kind;           /* 0 box, 1 hourglass, 2 plane */
+    int kind;           /* 0 box, 1 hourglass, 2 plane, 3 mesh */
+    const char *path;   /* mesh */
+    int flip;           /* mesh: reverse the triangles */
     double v[6];
     int open_top;
     int has_vel;
@@ -45,6 +52,11 @@ typedef struct pack_opts {
     double vel[3];
     int fixed;
     sh_run run;
+    long n_generate;            /* --generate K */
+    const char *like[256];      /* --like FILE.dat (anm) */
+    int n_like;
+    int gen_degree;             /* radial degree of generated grains */
+    int meshio;                 /* --meshio: every mesh through the helper */
 } pack_opts;
 
 static const char usage[] =
@@ -60,6 +72,17 @@ static const char help[] =
 "      --shape NAME        use only the shape NAME (repeatable; default: all\n"
 "                          shapes of the input files, used in turn/at random)\n"
 "      --scene FILE        start from an existing scene and add to it\n"
+"      --generate K        add K random real-like shapes (shdda/genshape.h):\n"
+"                          each degree's amplitude drawn from the --like\n"
+"                          grains' log-spectrum statistics (mean and\n"
+"                          covariance), random phases, certified\n"
+"                          star-shaped; named gen-SEED-k, packed like the\n"
+"                          other shapes (same --seed: same shapes at any\n"
+"                          --threads)\n"
+"      --like FILE.dat     a real grain (VCCTL anm radial expansion) whose\n"
+"                          descriptors --generate follows (repeatable)\n"
+"      --generate-degree N radial degree of the generated grains (shape\n"
+"                          degree N+1; default 14)\n"
 "Sizes (each grain's scale maps shape units to metres):\n"
 "      --unit-sphere [R]   farthest surface point at R m (default 1) from the\n"
 "                          centroid: the paper's Sec. 5.1 rule (default)\n"
@@ -83,7 +106,8 @@ static const char help[] =
 "  -n, --count N           number of grains\n"
 "      --fraction F        or: add grains until solid fraction F\n"
 "      --rsa               random sequential addition (default)\n"
-"      --lattice           simple lattice (spacing from N or F) with jitter\n"
+"      --lattice           rectangular lattice (spacing from N or F), random\n"
+"                          orientations verified per node, optional jitter\n"
 "      --jitter J          lattice jitter, fraction of the spacing (0..0.5)\n"
 "      --gap G             minimum clearance between grains/walls, m (0)\n"
 "      --max-attempts N    RSA: failed attempts per grain before giving up\n"
@@ -100,6 +124,13 @@ static const char help[] =
 "      --hourglass TOP,BOTTOM,HEIGHT[,X,Y,Z0]  the paper's frustum, axis +z,\n"
 "                          bottom square at Z0, open top and bottom\n"
 "      --plane PX,PY,PZ,NX,NY,NZ  plane through P, grains on the N side\n"
+"      --wall-mesh FILE    triangle mesh (STL, PLY, OBJ, OFF natively; any\n"
+"                          other format meshio reads through\n"
+"                          python/sh_mesh_helper.py), one triangle wall\n"
+"                          each, normals by the right-hand rule towards the\n"
+"                          grains; coordinates in m\n"
+"      --flip-mesh         reverse the last --wall-mesh's triangles\n"
+"      --meshio            read every --wall-mesh through the meshio helper\n"
 "      --wall-velocity VX,VY,VZ   prescribed velocity of the last wall\n"
 "Run settings (a scene without them has no /run group):\n"
 "      --dt DT --steps N   time step (s) and number of steps\n"
@@ -107,15 +138,24 @@ static const char help[] =
 "      --output-every N, --checkpoint-every N, --d-contact D, --d-overlap D\n"
 "      --solver cone|paper, --newmark GAMMA,BETA (default 1,0.5)\n"
 "\n"
-"The overlap test is conservative (docs/FORMATS.md 3.6): it never accepts\n"
-"overlapping grains but may refuse grains closer than about 1-3 % of their\n"
-"size.  Unless -q, prints the number of grains placed and the solid\n"
-"fraction.  A target that cannot be met, overlapping explicit grains,\n"
-"grains outside the walls or bad sizes: exit 1, no output file.\n";
+"Overlap tests (docs/FORMATS.md 3.6): grain pairs whose bounding spheres\n"
+"meet are decided by inner balls, support-function separating planes and\n"
+"inner radial bounds, else by the exact SH surface test of sh-contact\n"
+"(sh_pair_closest); walls and the region by a conservative cover test\n"
+"(never accepts a grain touching a wall; resolution 1-3 % of its size).\n"
+"--lattice reaches 30 % solid fraction (random orientations, each node\n"
+"tries up to 60, skipped nodes 200 more); --rsa jams near 27 % for\n"
+"elongated sand grains.  Unless -q, prints the number of grains placed,\n"
+"the solid fraction and the number of exact pair tests.  A target that\n"
+"cannot be met, overlapping explicit grains, grains outside the walls or\n"
+"bad sizes: exit 1, no output file.\n";
 
 static const struct option pack_long[] = {
     {"shape", required_argument, NULL, OPT_SHAPE},
     {"scene", required_argument, NULL, OPT_SCENE},
+    {"generate", required_argument, NULL, OPT_GENERATE},
+    {"like", required_argument, NULL, OPT_LIKE},
+    {"generate-degree", required_argument, NULL, OPT_GENDEG},
     {"unit-sphere", optional_argument, NULL, OPT_UNIT},
     {"esd", required_argument, NULL, OPT_ESD},
     {"sizes", required_argument, NULL, OPT_SIZES},
@@ -137,6 +177,9 @@ static const struct option pack_long[] = {
     {"open-top", no_argument, NULL, OPT_OPENTOP},
     {"hourglass", required_argument, NULL, OPT_HOURGLASS},
     {"plane", required_argument, NULL, OPT_PLANE},
+    {"wall-mesh", required_argument, NULL, OPT_WALLMESH},
+    {"flip-mesh", no_argument, NULL, OPT_FLIPMESH},
+    {"meshio", no_argument, NULL, OPT_MESHIO},
     {"wall-velocity", required_argument, NULL, OPT_WALLVEL},
     {"material", required_argument, NULL, OPT_MATERIAL},
     {"wall-material", required_argument, NULL, OPT_WALLMAT},
@@ -215,6 +258,21 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
         return 0;
     case OPT_SCENE:
         o->scene_in = arg;
+        return 0;
+    case OPT_GENERATE:
+        if ((rc = cli_parse_long(c, "--generate", arg, 1, 100000, &l)))
+            return rc;
+        o->n_generate = l;
+        return 0;
+    case OPT_LIKE:
+        if (o->n_like >= 256)
+            return cli_usage_error(c, "--like: at most 256");
+        o->like[o->n_like++] = arg;
+        return 0;
+    case OPT_GENDEG:
+        if ((rc = cli_parse_long(c, "--generate-degree", arg, 2, 99, &l)))
+            return rc;
+        o->gen_degree = (int)l;
         return 0;
     case OPT_UNIT:
         o->po.size = SH_SIZE_UNIT_SPHERE;
@@ -347,6 +405,24 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
         o->n_walls++;
         return 0;
     }
+    case OPT_WALLMESH:
+        if (o->n_walls >= MAXW)
+            return cli_usage_error(c, "at most %d walls", MAXW);
+        memset(&o->walls[o->n_walls], 0, sizeof o->walls[0]);
+        o->walls[o->n_walls].kind = 3;
+        o->walls[o->n_walls].path = arg;
+        o->n_walls++;
+        return 0;
+    case OPT_FLIPMESH:
+        for (int i = o->n_walls - 1; i >= 0; i--)
+            if (o->walls[i].kind == 3) {
+                o->walls[i].flip = 1;
+                return 0;
+            }
+        return cli_usage_error(c, "--flip-mesh: no --wall-mesh before it");
+    case OPT_MESHIO:
+        o->meshio = 1;
+        return 0;
     case OPT_OPENTOP:
         for (int i = o->n_walls - 1; i >= 0; i--)
             if (o->walls[i].kind == 0) {
@@ -508,6 +584,35 @@ done:
     return 0;
 }
 
+/* python/sh_mesh_helper.py: $SH_MESH_HELPER, else next to the binary in the
+ * build tree (BIN/../../python) or installed (BIN/../share/shdda/python);
+ * NULL lets the library use $SH_MESH_HELPER. */
+static char *find_helper(void)
+{
+    const char *e = getenv("SH_MESH_HELPER");
+    if (e && *e)
+        return strdup(e);
+    char exe[PATH_MAX];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 64);
+    if (n <= 0)
+        return NULL;
+    exe[n] = 0;
+    char *sl = strrchr(exe, '/');
+    if (!sl)
+        return NULL;
+    *sl = 0;
+    static const char *rel[] = {"/../../python/sh_mesh_helper.py",
+                                "/../share/shdda/python/sh_mesh_helper.py",
+                                "/../python/sh_mesh_helper.py"};
+    for (int i = 0; i < 3; i++) {
+        char p[PATH_MAX + 64];
+        snprintf(p, sizeof p, "%s%s", exe, rel[i]);
+        if (access(p, R_OK) == 0)
+            return strdup(p);
+    }
+    return NULL;
+}
+
 int main(int argc, char **argv)
 {
     pack_opts o;
@@ -535,10 +640,17 @@ int main(int argc, char **argv)
         rc = cli_usage_error(&c, "no output file (-o SCENE.h5)");
         goto done;
     }
-    if (first >= argc && !o.scene_in) {
+    if (first >= argc && !o.scene_in && o.n_generate == 0) {
         rc = cli_usage_error(&c, "no shape file");
         goto done;
     }
+    if ((o.n_generate > 0) != (o.n_like > 0)) {
+        rc = cli_usage_error(&c, o.n_like ? "--like needs --generate K"
+                                          : "--generate needs --like FILE");
+        goto done;
+    }
+    if (o.gen_degree == 0)
+        o.gen_degree = 14;
     if (o.place_set == 0)
         o.po.place = o.po.region.kind != SH_REGION_NONE ? SH_PACK_RSA : -1;
     if (o.po.place < 0 && (o.po.n > 0 || o.po.target_fraction > 0)) {
@@ -602,6 +714,83 @@ int main(int argc, char **argv)
         if (rc)
             goto done;
     }
+    /* random real-like shapes */
+    if (o.n_generate > 0) {
+        sh_anm **src = calloc((size_t)o.n_like, sizeof *src);
+        sh_genshape_model *gm = NULL;
+        sh_shape **gs = calloc((size_t)o.n_generate, sizeof *gs);
+        if (!src || !gs) {
+            free(src);
+            free(gs);
+            rc = cli_error(&c, NULL, "out of memory");
+            goto done;
+        }
+        for (int i = 0; i < o.n_like && !rc; i++) {
+            if ((rc = cli_check_input(&c, o.like[i])))
+                break;
+            if (sh_anm_read(o.like[i], o.gen_degree, &src[i], &st))
+                rc = cli_status(&c, o.like[i], &st);
+        }
+        if (!rc && sh_genshape_model_from_anm(o.n_like,
+                                              (const sh_anm *const *)src,
+                                              o.gen_degree, &gm, &st))
+            rc = cli_status(&c, o.like[0], &st);
+        long rejected = 0;
+        if (!rc) {
+            int err = 0;
+            long bad = -1;
+            sh_status first_st;
+            sh_status_clear(&first_st);
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : rejected)
+            for (long k = 0; k < o.n_generate; k++) {
+                sh_status s1;
+                int tries = 1;
+                if (sh_genshape_shape(gm, o.po.seed, k, &gs[k], &tries, &s1)) {
+#pragma omp critical
+                    {
+                        if (!err || k < bad) {
+                            err = 1;
+                            bad = k;
+                            first_st = s1;
+                        }
+                    }
+                }
+                rejected += tries - 1;
+            }
+            if (err)
+                rc = cli_status(&c, "--generate", &first_st);
+        }
+        for (long k = 0; k < o.n_generate && !rc; k++)
+            if (sh_scene_add_shape(sc, gs[k], NULL, &st))
+                rc = cli_status(&c, "--generate", &st);
+        if (!rc && c.verbose)
+            fprintf(stderr, "sh-pack: generated %ld shapes like %d grains "
+                    "(degree %d), %ld non-star draws redrawn\n",
+                    o.n_generate, o.n_like, o.gen_degree + 1, rejected);
+        for (long k = 0; k < o.n_generate; k++)
+            sh_shape_free(gs[k]);
+        free(gs);
+        for (int i = 0; i < o.n_like; i++)
+            sh_anm_free(src[i]);
+        free(src);
+        sh_genshape_model_free(gm);
+        if (rc)
+            goto done;
+        size_t need = strlen(inputs) + 1;
+        for (int i = 0; i < o.n_like; i++)
+            need += strlen(o.like[i]) + 1;
+        char *ni = realloc(inputs, need);
+        if (!ni) {
+            rc = cli_error(&c, NULL, "out of memory");
+            goto done;
+        }
+        inputs = ni;
+        for (int i = 0; i < o.n_like; i++) {
+            if (inputs[0])
+                strcat(inputs, " ");
+            strcat(inputs, o.like[i]);
+        }
+    }
     /* which shapes */
     ids = malloc(sizeof(int) * ((size_t)sc->n_shapes + 1));
     int n_ids = 0;
@@ -651,8 +840,34 @@ int main(int argc, char **argv)
             double base[3] = {w->v[3], w->v[4], w->v[5]};
             r = sh_scene_add_hourglass(sc, base, w->v[0], w->v[1], w->v[2],
                                        wmat, &st);
-        } else {
+        } else if (w->kind == 2) {
             r = sh_scene_add_plane(sc, w->v, w->v + 3, wmat, &st);
+        } else {
+            if ((rc = cli_check_input(&c, w->path)))
+                goto done;
+            sh_mesh *m = NULL;
+            char *helper = find_helper();
+            r = sh_mesh_read(w->path, !o.meshio, NULL, helper, &m, &st);
+            free(helper);
+            if (r) {
+                rc = cli_status(&c, w->path, &st);
+                goto done;
+            }
+            char desc[160];
+            const char *bn = strrchr(w->path, '/');
+            snprintf(desc, sizeof desc, "mesh %.100s, %d triangles%s",
+                     bn ? bn + 1 : w->path, m->nt, w->flip ? ", flipped" : "");
+            int skipped = 0;
+            r = sh_scene_add_mesh(sc, m->nv, m->v, m->nt, m->t, w->flip, wmat,
+                                  desc, &skipped, &st);
+            sh_mesh_free(m);
+            if (r) {
+                rc = cli_status(&c, w->path, &st);
+                goto done;
+            }
+            if (skipped)
+                cli_verbose(&c, 1, "%s: %d zero-area triangles skipped",
+                            w->path, skipped);
         }
         if (!r && w->has_vel)
             r = sh_scene_set_group_velocity(sc, sc->n_groups - 1, w->vel, &st);
@@ -800,6 +1015,8 @@ int main(int argc, char **argv)
             printf(", solid fraction %.4f", vs / vr);
         if (rep.attempts)
             printf(", %ld attempts", rep.attempts);
+        if (rep.exact_tests)
+            printf(", %ld exact pair tests", rep.exact_tests);
         printf("\n");
     }
 done:

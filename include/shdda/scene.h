@@ -1,7 +1,7 @@
 /* shdda/scene.h -- scenes (bodies, materials, walls, run settings), the
  * scene file (HDF5 "shdda-scene", version 1, docs/FORMATS.md section 3),
- * grain scaling, the packing overlap test, packing and random real-like
- * grains.
+ * grain scaling, the packing overlap tests and packing (random real-like
+ * grains: shdda/genshape.h).
  *
  * Units: SI everywhere in a scene (m, kg, s, rad, Pa); the scene file's
  * root attribute length_unit is "m".  Shapes are embedded unchanged in their
@@ -189,6 +189,15 @@ int sh_scene_add_plane(sh_scene *sc, const double point[3],
  * seen from the bodies' side).  Must be planar (rel. 1e-9) and convex. */
 int sh_scene_add_polygon(sh_scene *sc, int n, const double *vert,
                          int material, sh_status *st);
+/* Triangle mesh (e.g. read by sh_mesh_read, shdda/fit.h, through the meshio
+ * helper): triangle k = vertices tri[3k..3k+2] of v (3 nv doubles, m), one
+ * polygon wall each, normal by the right-hand rule of its vertex order
+ * (towards the bodies; flip = 1 reverses every triangle).  Zero-area
+ * triangles are skipped (*skipped, may be NULL).  One group "mesh" with
+ * description desc (NULL: "triangle mesh"). */
+int sh_scene_add_mesh(sh_scene *sc, int nv, const double *v, int nt,
+                      const int *tri, int flip, int material,
+                      const char *desc, int *skipped, sh_status *st);
 /* Axis-aligned box L[0] x L[1] x L[2] centred at centre; 6 rectangles
  * (5 with open_top: no +z face), normals inward. */
 int sh_scene_add_box(sh_scene *sc, const double centre[3], const double L[3],
@@ -242,15 +251,34 @@ int sh_shape_radius_bound(const sh_shape *s, double *r_bound,
 int sh_shape_unit_sphere_scale(const sh_shape *s, double *scale,
                                sh_status *st);
 
-/* ---- overlap test used by packing ----------------------------------------
- * Conservative non-overlap certificate between two posed shapes (lib/pack.c):
+/* ---- overlap tests ---------------------------------------------------------
+ * Between grains, packing (sh_pack) and sh_scene_check_overlaps decide each
+ * pair whose bounding spheres (rigorous r_outer) meet by, in turn:
+ *   1. inner balls: centres closer than the sum of the rigorous inner radii
+ *      (min over the cover balls of |x_c - c| - h) -> overlap;
+ *   2. a separating plane from the support functions (sh_pair_support,
+ *      upper bounds), normal to the centre line and then hill-climbed over
+ *      directions -> disjoint (rigorous);
+ *   3. the centre-line segments inside the bodies, or a level-0 cover
+ *      centre of one surface inside the other, by the sampled inner radial
+ *      tables -> overlap (may refuse a pair that would fit by a hair; never
+ *      accepts);
+ *   4. the exact SH surface test of shdda/pair.h: sh_pair_closest with
+ *      d_max = gap + 1e-9 size; "nothing within d_max" (a rigorous early
+ *      exit by the vertex covering radii, else Newton on the common-normal
+ *      equations from the closest vertex pairs plus the fine-grid contact
+ *      search, penetrations included) and neither body able to contain the
+ *      other -> disjoint, else overlap.
+ * Walls and the region use the conservative hull cover below (never
+ * accepts a body that touches a wall; resolution 1-3 % of the radius).
+ *
+ * sh_hull_disjoint, the earlier conservative pair certificate, is kept:
  * returns 1 only if the bodies are proven disjoint with clearance >= gap
- * (m); 0 means "overlap or not proven" (packing rejects).  It never returns
- * 1 for an overlapping pair.  Method: per-shape outer radial hull (upper
- * bound of the radius over direction cells, from a sampled surface plus a
- * rigorous deviation bound) and a hierarchical cover of each surface by
- * balls; see docs/FORMATS.md 3.6.  When shdda/pair.h provides an exact test
- * it will be used here instead, with the same contract. */
+ * (m); 0 means "overlap or not proven".  It never returns 1 for an
+ * overlapping pair.  Method: per-shape outer radial hull (upper bound of the
+ * radius over direction cells, from a sampled surface plus a rigorous
+ * deviation bound) and a hierarchical cover of each surface by balls; see
+ * docs/FORMATS.md 3.6. */
 typedef struct sh_hull sh_hull;     /* per-shape, read-only after build */
 sh_hull *sh_hull_build(const sh_shape *s, int level, sh_status *st);
 void sh_hull_free(sh_hull *h);      /* NULL is safe */
@@ -309,14 +337,31 @@ void sh_pack_opts_default(sh_pack_opts *o);
 typedef struct sh_pack_report {
     long placed;            /* grains added */
     long attempts;          /* RSA: candidate positions tried */
-    long exact_tests;       /* pairs that needed the surface test */
+    long exact_tests;       /* pairs that needed the exact surface test
+                               (sh_pair_closest) */
+    long exact_overlaps;    /* ... of which overlapped or were too close */
+    long cheap_accepts;     /* pairs inside each other's bounding spheres
+                               proven disjoint by a support-function plane */
+    long cheap_rejects;     /* ... refused by the inner radial bounds */
     double solids_volume;   /* m^3 of the added grains */
     double region_volume;   /* m^3 */
     double fraction;        /* solids_volume / region_volume */
     int complete;           /* 1: target met */
 } sh_pack_report;
 
-/* Add grains of the scene's shapes (those with index in shape_ids[0..n-1],
+/* Placement.  RSA: uniform positions in the region, largest grains first,
+ * until n grains or the target (jams near 27 % for elongated sand grains
+ * in small boxes).  LATTICE: a rectangular lattice inset from the region by
+ * the largest grain's equivalent radius, node counts per axis grown until
+ * there are 3 % more nodes than grains; each node tries up to 60 random
+ * orientations (nodes on the lattice's faces that touch the region are
+ * moved inwards by up to 0.45 spacings after 10 tries), skipped nodes get a
+ * second pass of 200 jittered tries; every placement is verified by the
+ * tests above.  The accepted orientations are those that fit, so they are
+ * not uniform on SO(3) at high fractions.  Reaches 30 % for 10,000 Ottawa
+ * grains in a box (bench/bench_pack.c).
+ *
+ * Add grains of the scene's shapes (those with index in shape_ids[0..n-1],
  * chosen in turn -- or at random for RSA -- weighted equally) to sc, sized,
  * oriented and placed by o, non-overlapping with each other, with the
  * scene's existing bodies and inside the region and the scene's walls.

@@ -145,3 +145,97 @@ with h5py.File(sys.argv[1], "w") as f:
     assert_line "n_steps: 2000"
     assert_line "gravity: 0 0 -9.81"
 }
+
+@test "sh-pack --generate: real-like shapes stored in the scene, same at any --threads" {
+    like="--like $SAMPLES/Ottawa-sand-anm-20001.dat --like $SAMPLES/Ottawa-sand-anm-20002.dat --like $SAMPLES/Ottawa-sand-anm-20013.dat"
+    # shellcheck disable=SC2086
+    run "$SH_BIN/sh-pack" --generate 4 $like --generate-degree 8 --seed 9 \
+        --esd 1 --box 5,5,5 -n 8 --threads 1 -o t1.h5
+    assert_success
+    assert_output --partial "8 bodies (8 new), 4 shapes"
+    # shellcheck disable=SC2086
+    run "$SH_BIN/sh-pack" -q --generate 4 $like --generate-degree 8 --seed 9 \
+        --esd 1 --box 5,5,5 -n 8 --threads 2 -o t2.h5
+    assert_success
+    "$PYTHON" -c '
+import h5py, numpy as np, sys
+a, b = (h5py.File(x, "r") for x in sys.argv[1:3])
+names = [a["shapes"][str(i)].attrs["name"] for i in range(4)]
+names = [n.decode() if isinstance(n, bytes) else n for n in names]
+assert names == ["gen-9-0", "gen-9-1", "gen-9-2", "gen-9-3"], names
+for i in range(4):
+    ca, cb = a["shapes"][str(i)]["coef"][()], b["shapes"][str(i)]["coef"][()]
+    assert ca.shape == (3, 100) and np.array_equal(ca, cb)   # degree 9
+assert np.array_equal(a["bodies/position"][()], b["bodies/position"][()])
+' t1.h5 t2.h5
+    # another seed: other shapes
+    # shellcheck disable=SC2086
+    "$SH_BIN/sh-pack" -q --generate 4 $like --generate-degree 8 --seed 10 \
+        --esd 1 --box 5,5,5 -n 8 -o t3.h5
+    "$PYTHON" -c '
+import h5py, numpy as np, sys
+a, b = (h5py.File(x, "r") for x in sys.argv[1:3])
+assert not np.array_equal(a["shapes/0/coef"][()], b["shapes/0/coef"][()])
+' t1.h5 t3.h5
+}
+
+@test "sh-pack --generate: bad usage exits 2, bad sources exit 1, no output" {
+    run "$SH_BIN/sh-pack" --generate 3 --esd 1 --box 5,5,5 -n 3 -o s.h5
+    assert_failure 2
+    assert_output --partial "--generate needs --like"
+    run "$SH_BIN/sh-pack" --like "$G20001" "$BATS_FILE_TMPDIR/g.h5" -o s.h5
+    assert_failure 2
+    run --separate-stderr "$SH_BIN/sh-pack" --generate 3 --like nosuch.dat \
+        --esd 1 --box 5,5,5 -n 3 -o s.h5
+    assert_failure 1
+    [[ "$stderr" == "sh-pack: nosuch.dat: "* ]]
+    run --separate-stderr "$SH_BIN/sh-pack" --generate 3 --like "$G20001" \
+        --generate-degree 40 --esd 1 --box 5,5,5 -n 3 -o s.h5
+    assert_failure 1
+    [[ "$stderr" == *"Ottawa-sand-anm-20001.dat"* ]]
+    assert_only_files
+}
+
+@test "pipelines/real-like-grains.sh builds its scene" {
+    run "$REPO_ROOT/pipelines/real-like-grains.sh" orl 5 12
+    assert_success
+    assert_line "shapes: 5"
+    assert_line "bodies: 12"
+}
+
+@test "sh-pack --wall-mesh: a triangle mesh (via the meshio helper) becomes triangle walls" {
+    # open-top box [-2,2]^2 x [0,4] as 10 triangles, normals inwards
+    "$PYTHON" -c '
+import meshio, numpy as np
+v = np.array([[x, y, z] for z in (0, 4) for y in (-2, 2) for x in (-2, 2)], float)
+quads = [(0, 1, 3, 2), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
+tris = []
+for q in quads:
+    for t in ((q[0], q[1], q[2]), (q[0], q[2], q[3])):
+        a, b, c = v[list(t)]
+        n = np.cross(b - a, c - a)
+        if np.dot(n, np.array([0, 0, 2.0]) - (a + b + c) / 3) < 0:
+            t = (t[0], t[2], t[1])
+        tris.append(t)
+meshio.write("box.vtu", meshio.Mesh(v, [("triangle", np.array(tris))]))
+'
+    run "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --esd 0.8 --box 3.6,3.6,3.6,0,0,2 \
+        -n 10 --wall-mesh box.vtu --seed 2 -o s.h5
+    assert_success
+    assert_output --partial "10 bodies"
+    run "$SH_BIN/sh-info" s.h5
+    assert_line "walls: 10"
+    assert_line --regexp '^wall_group_0: mesh box.vtu, 10 triangles \(10 primitives, fixed\)$'
+    # the same mesh flipped: a grain at the centre is behind the walls
+    printf '0 0 2\n' > p.tsv
+    run --separate-stderr "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --esd 0.8 \
+        --positions p.tsv --wall-mesh box.vtu --flip-mesh -o f.h5
+    assert_failure 1
+    [[ "$stderr" == *"is outside wall"*"mesh box.vtu, 10 triangles, flipped"* ]]
+    run --separate-stderr "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --wall-mesh nosuch.vtu -o n.h5
+    assert_failure 1
+    [[ "$stderr" == "sh-pack: nosuch.vtu: "* ]]
+    run "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --flip-mesh -o n.h5
+    assert_failure 2
+    assert_only_files box.vtu s.h5 p.tsv
+}
