@@ -232,10 +232,29 @@ meshio.write("box.vtu", meshio.Mesh(v, [("triangle", np.array(tris))]))
         --positions p.tsv --wall-mesh box.vtu --flip-mesh -o f.h5
     assert_failure 1
     [[ "$stderr" == *"is outside wall"*"mesh box.vtu, 10 triangles, flipped"* ]]
+    # the mesh walls hold grains in sh-dda: 10 grains dropped from up to 3.8 m
+    # settle on the mesh floor inside the mesh box (1 s; they land by 0.8 s)
+    run "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --esd 0.8 --box 3.6,3.6,3.6,0,0,2 \
+        -n 10 --wall-mesh box.vtu --seed 2 --gravity 0,0,-9.81 --dt 0.001 --steps 1000 -o d.h5
+    assert_success
+    run "$SH_BIN/sh-dda" -q d.h5 -o t.h5
+    assert_success
+    run "$PYTHON" - <<'PY'
+import h5py, numpy as np
+f = h5py.File("t.h5", "r")
+pos = f["frames/pos"][()][-1]
+# centroids inside the 4 x 4 box and above the floor by at least the
+# smallest grain's inner radius (~0.25 m at ESD 0.8): nothing fell through
+assert np.all(np.abs(pos[:, :2]) < 2) and np.all(pos[:, 2] > 0.15), pos
+# all came down from their drop heights (>= 0.6 m above their rest)
+assert pos[:, 2].max() < 1.6, pos[:, 2].max()
+print("ok")
+PY
+    assert_output "ok"
     run --separate-stderr "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --wall-mesh nosuch.vtu -o n.h5
     assert_failure 1
     [[ "$stderr" == "sh-pack: nosuch.vtu: "* ]]
     run "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --flip-mesh -o n.h5
     assert_failure 2
-    assert_only_files box.vtu s.h5 p.tsv
+    assert_only_files box.vtu s.h5 p.tsv d.h5 t.h5
 }
