@@ -77,73 +77,6 @@ static int write_dset(hid_t loc, const char *name, int rank,
 }
 
 
-/* Read a string attribute (fixed or variable length, scalar or one
- * element) into a malloc'ed string.  Returns 1 if read, 0 if absent, -1 on
- * error (why[] filled). */
-static int read_str_attr(hid_t obj, const char *name, char **out, char *why,
-                         size_t whylen)
-{
-    *out = NULL;
-    htri_t ex = H5Aexists(obj, name);
-    if (ex < 0) {
-        snprintf(why, whylen, "cannot query attribute '%s'", name);
-        return -1;
-    }
-    if (ex == 0)
-        return 0;
-    hid_t a = -1, t = -1, sp = -1, mt = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0) {
-        snprintf(why, whylen, "cannot open attribute '%s'", name);
-        goto done;
-    }
-    if (H5Tget_class(t) != H5T_STRING) {
-        snprintf(why, whylen, "attribute '%s' is not a string", name);
-        goto done;
-    }
-    if (H5Sget_simple_extent_npoints(sp) != 1) {
-        snprintf(why, whylen, "attribute '%s' is not a single string", name);
-        goto done;
-    }
-    htri_t var = H5Tis_variable_str(t);
-    if (var > 0) {
-        char *p = NULL;
-        if ((mt = H5Tcopy(H5T_C_S1)) < 0 || H5Tset_size(mt, H5T_VARIABLE) < 0 ||
-            H5Tset_cset(mt, H5Tget_cset(t)) < 0 ||
-            H5Aread(a, mt, &p) < 0) {
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
-            goto done;
-        }
-        *out = strdup(p ? p : "");
-        if (p)
-            H5free_memory(p);
-    } else if (var == 0) {
-        size_t sz = H5Tget_size(t);
-        char *buf = calloc(sz + 1, 1);
-        if (!buf || (mt = H5Tcopy(t)) < 0 || H5Aread(a, mt, buf) < 0) {
-            free(buf);
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
-            goto done;
-        }
-        *out = buf;
-    } else {
-        snprintf(why, whylen, "cannot read attribute '%s'", name);
-        goto done;
-    }
-    if (!*out) {
-        snprintf(why, whylen, "out of memory");
-        goto done;
-    }
-    rc = 1;
-done:
-    h5u_close_id(&mt, H5Tclose);
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
-}
-
 /* Integer attribute (any integer type, scalar or one element): 1 read,
  * 0 absent, -1 error. */
 static int read_int_attr(hid_t obj, const char *name, long long *v, char *why,
@@ -228,7 +161,7 @@ static int read_format(hid_t fid, const char *path, char *fmt, size_t len,
                        sh_status *st)
 {
     char why[200] = "", *s = NULL;
-    int r = read_str_attr(fid, "format", &s, why, sizeof why);
+    int r = h5u_read_str_attr(fid, "format", &s, why, sizeof why);
     if (r < 0)
         return sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);
     if (r == 0)
@@ -561,7 +494,7 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
                                "xyz"[k / nc], n, kk - n * n - n);
             goto done;
         }
-    r = read_str_attr(g, "name", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "name", &str, why, sizeof why);
     if (r < 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
         goto done;
@@ -569,7 +502,7 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
     snprintf(s->name, sizeof s->name, "%s", r ? str : nm);
     free(str);
     str = NULL;
-    r = read_str_attr(g, "length_unit", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "length_unit", &str, why, sizeof why);
     if (r < 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
         goto done;
@@ -578,7 +511,7 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
              r ? str : root_unit ? root_unit : "unknown");
     free(str);
     str = NULL;
-    r = read_str_attr(g, "source", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "source", &str, why, sizeof why);
     if (r < 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
         goto done;
@@ -648,7 +581,7 @@ int sh_h5_read_shapes(const char *path, sh_shape ***shapes, int *n,
                            path, ver, FORMAT_VERSION);
         goto done;
     }
-    if (read_str_attr(fid, "length_unit", &unit, why, sizeof why) < 0) {
+    if (h5u_read_str_attr(fid, "length_unit", &unit, why, sizeof why) < 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);
         goto done;
     }
@@ -747,7 +680,7 @@ int sh_h5_read_history(const char *path, char **history, sh_status *st)
     if (rc != SH_OK)
         return rc;
     char why[200] = "", *h = NULL;
-    int r = read_str_attr(fid, "history", &h, why, sizeof why);
+    int r = h5u_read_str_attr(fid, "history", &h, why, sizeof why);
     H5Fclose(fid);
     if (r < 0)
         return sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);

@@ -15,4 +15,8 @@ hid_t h5u_make_group(hid_t loc, const char *name);
 /* Scalar variable-length UTF-8 string attribute (replaces an existing one;
  * NULL writes ""); 0 or -1. */
 int h5u_write_str_attr(hid_t obj, const char *name, const char *val);
+/* String attribute (fixed or variable length, scalar or one element) into
+ * a malloc'ed string: 1 read, 0 absent, -1 error (why[] filled). */
+int h5u_read_str_attr(hid_t obj, const char *name, char **out, char *why,
+                      size_t whylen);
 #endif

@@ -1036,70 +1036,6 @@ static int write_sdset(hid_t loc, const char *name, int n,
     return ok;
 }
 
-
-static int read_str_attr(hid_t obj, const char *name, char **out, char *why,
-                         size_t whylen)
-{
-    *out = NULL;
-    htri_t ex = H5Aexists(obj, name);
-    if (ex < 0) {
-        snprintf(why, whylen, "cannot query attribute '%s'", name);
-        return -1;
-    }
-    if (ex == 0)
-        return 0;
-    hid_t a = -1, t = -1, sp = -1, mt = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0) {
-        snprintf(why, whylen, "cannot open attribute '%s'", name);
-        goto done;
-    }
-    if (H5Tget_class(t) != H5T_STRING) {
-        snprintf(why, whylen, "attribute '%s' is not a string", name);
-        goto done;
-    }
-    if (H5Sget_simple_extent_npoints(sp) != 1) {
-        snprintf(why, whylen, "attribute '%s' is not a single string", name);
-        goto done;
-    }
-    htri_t var = H5Tis_variable_str(t);
-    if (var > 0) {
-        char *p = NULL;
-        if ((mt = H5Tcopy(H5T_C_S1)) < 0 || H5Tset_size(mt, H5T_VARIABLE) < 0 ||
-            H5Tset_cset(mt, H5Tget_cset(t)) < 0 || H5Aread(a, mt, &p) < 0) {
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
-            goto done;
-        }
-        *out = strdup(p ? p : "");
-        if (p)
-            H5free_memory(p);
-    } else if (var == 0) {
-        size_t sz = H5Tget_size(t);
-        char *buf = calloc(sz + 1, 1);
-        if (!buf || (mt = H5Tcopy(t)) < 0 || H5Aread(a, mt, buf) < 0) {
-            free(buf);
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
-            goto done;
-        }
-        *out = buf;
-    } else {
-        snprintf(why, whylen, "cannot read attribute '%s'", name);
-        goto done;
-    }
-    if (!*out) {
-        snprintf(why, whylen, "out of memory");
-        goto done;
-    }
-    rc = 1;
-done:
-    h5u_close_id(&mt, H5Tclose);
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
-}
-
 /* numeric attribute of `count` values (1 = scalar or one element), any
  * integer or float type, into doubles: 1 read, 0 absent, -1 error */
 static int read_num_attr(hid_t obj, const char *name, int count, double *v,
@@ -1816,7 +1752,7 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
                 goto done;
             }
     }
-    r = read_str_attr(g, "name", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "name", &str, c->why, sizeof c->why);
     if (r < 0) {
         rc = sh_status_set(c->st, SH_EFORMAT, "%s: %s: %s", c->path, gname,
                            c->why);
@@ -1825,7 +1761,7 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
     snprintf(s->name, sizeof s->name, "%s", r ? str : nm);
     free(str);
     str = NULL;
-    r = read_str_attr(g, "length_unit", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "length_unit", &str, c->why, sizeof c->why);
     if (r < 0) {
         rc = sh_status_set(c->st, SH_EFORMAT, "%s: %s: %s", c->path, gname,
                            c->why);
@@ -1834,7 +1770,7 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
     snprintf(s->length_unit, sizeof s->length_unit, "%s", r ? str : "unknown");
     free(str);
     str = NULL;
-    r = read_str_attr(g, "source", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "source", &str, c->why, sizeof c->why);
     if (r > 0 && str[0]) {
         s->source = str;
         str = NULL;
@@ -2234,7 +2170,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         char *k = NULL;
         sh_region *r = &sc->region;
         if ((g = H5Gopen2(fid, "region", H5P_DEFAULT)) < 0 ||
-            read_str_attr(g, "kind", &k, c->why, sizeof c->why) <= 0) {
+            h5u_read_str_attr(g, "kind", &k, c->why, sizeof c->why) <= 0) {
             free(k);
             rc = sh_status_set(st, SH_EFORMAT, "%s: /region has no 'kind'",
                                c->path);
@@ -2300,7 +2236,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
                 (r->has_gravity = 1, memcpy(r->gravity, v, sizeof v)), 0)
 #undef RUN_NUM
         char *s = NULL;
-        x = read_str_attr(g, "solver", &s, c->why, sizeof c->why);
+        x = h5u_read_str_attr(g, "solver", &s, c->why, sizeof c->why);
         if (x < 0) {
             rc = sh_status_set(st, SH_EFORMAT, "%s: /run: %s", c->path, c->why);
             goto done;
@@ -2360,7 +2296,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     int rc = SH_OK;
     char *s = NULL;
     sh_scene *sc = NULL;
-    int r = read_str_attr(fid, "format", &s, c.why, sizeof c.why);
+    int r = h5u_read_str_attr(fid, "format", &s, c.why, sizeof c.why);
     if (r <= 0) {
         rc = sh_status_set(c.st, SH_EFORMAT, "%s: %s", path,
                            r < 0 ? c.why
@@ -2390,7 +2326,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
                            path, ver, SH_SCENE_FORMAT_VERSION);
         goto done;
     }
-    r = read_str_attr(fid, "length_unit", &s, c.why, sizeof c.why);
+    r = h5u_read_str_attr(fid, "length_unit", &s, c.why, sizeof c.why);
     if (r <= 0 || strcmp(s, "m") != 0) {
         rc = sh_status_set(c.st, SH_EFORMAT,
                            "%s: length_unit '%s': a scene must be in metres "
@@ -2406,7 +2342,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     }
     if ((rc = read_contents(&c, fid, sc)))
         goto done;
-    r = read_str_attr(fid, "history", &s, c.why, sizeof c.why);
+    r = h5u_read_str_attr(fid, "history", &s, c.why, sizeof c.why);
     if (r > 0) {
         sc->history = s;
         s = NULL;
