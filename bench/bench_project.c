@@ -71,21 +71,26 @@ static void free_queries(qset *q)
 }
 
 typedef struct stats {
-    double maxerr, sumit, secs;
-    int maxit, nconv, n, signerr;
+    double maxerr, sumit, secs, sumst;
+    int maxit, nconv, n, signerr, wrong, maxst;
 } stats;
 
-/* run one method over all queries on one thread; error vs the reference */
+/* run one method over all queries on one thread (best of `reps` timings);
+ * error vs the reference */
 static stats run(const sh_shape *s, const sh_proj_index *ix, const qset *q,
-                 const sh_proj_opts *o, size_t nmax, sh_proj_result *res)
+                 const sh_proj_opts *o, size_t nmax, sh_proj_result *res, int reps)
 {
     stats r = {0};
     sh_proj_ws *w = sh_proj_ws_alloc(s->N);
     size_t n = q->n < nmax ? q->n : nmax;
-    double t0 = bench_now();
-    for (size_t i = 0; i < n; i++)
-        sh_project_point(s, ix, q->p + 3 * i, o, res + i, w);
-    r.secs = bench_now() - t0;
+    r.secs = INFINITY;
+    for (int rep = 0; rep < reps; rep++) {
+        double t0 = bench_now();
+        for (size_t i = 0; i < n; i++)
+            sh_project_point(s, ix, q->p + 3 * i, o, res + i, w);
+        double dt = bench_now() - t0;
+        r.secs = dt < r.secs ? dt : r.secs;
+    }
     for (size_t i = 0; i < n; i++) {
         double e = fabs(fabs(res[i].dist) - q->dref[i]) / s->mass.r_max;
         if (e > r.maxerr)
@@ -94,6 +99,10 @@ static stats run(const sh_shape *s, const sh_proj_index *ix, const qset *q,
         if (res[i].iter > r.maxit)
             r.maxit = res[i].iter;
         r.nconv += res[i].converged;
+        r.wrong += e > 1e-10;
+        r.sumst += res[i].starts;
+        if (res[i].starts > r.maxst)
+            r.maxst = res[i].starts;
     }
     r.n = (int)n;
     sh_proj_ws_free(w);
@@ -125,15 +134,16 @@ int main(int argc, char **argv)
     if (!speed_only) {
         printf("## Default method (Newton) vs reference, %zu queries per grain, xyz degree %d\n\n",
                nq, NRAD + 1);
-        printf("| grain | converged | max err / size | mean it | max it | wrong sign | "
-               "worst kind | us/query |\n|---|---|---|---|---|---|---|---|\n");
+        printf("| grain | converged | err > 1e-10 size | max err / size | mean it | max it | "
+               "mean / max starts | wrong sign | worst kind | us/query |\n"
+               "|---|---|---|---|---|---|---|---|---|---|\n");
         for (int gi = 0; gi < ngr; gi++) {
             sh_shape *s = ref_load_anm(grains[gi], NRAD);
             if (!s)
                 return 1;
             sh_proj_index *ix = sh_proj_index_alloc(s, NULL);
             qset q = make_queries(s, nq, 1000 + gi);
-            stats st = run(s, ix, &q, &on, nq, res);
+            stats st = run(s, ix, &q, &on, nq, res, 1);
             double kerr[8] = {0};
             int signerr = 0;
             for (size_t i = 0; i < nq; i++) {
@@ -148,18 +158,19 @@ int main(int argc, char **argv)
                 if (kerr[k] > kerr[wk])
                     wk = k;
             const char *nm = strrchr(grains[gi], '/') + 1;
-            printf("| %s | %d/%d | %.2e | %.2f | %d | %d | %s %.1e | %.2f |\n", nm,
-                   st.nconv, st.n, st.maxerr, st.sumit / st.n, st.maxit, signerr,
-                   ref_kind_name[wk], kerr[wk], 1e6 * st.secs / st.n);
+            printf("| %s | %d/%d | %d | %.2e | %.2f | %d | %.3f / %d | %d | %s %.1e | %.2f |\n", nm,
+                   st.nconv, st.n, st.wrong, st.maxerr, st.sumit / st.n, st.maxit,
+                   st.sumst / st.n, st.maxst, signerr, ref_kind_name[wk], kerr[wk],
+                   1e6 * st.secs / st.n);
             fflush(stdout);
             if (getenv("BENCH_DUMP")) {
                 for (size_t i = 0; i < nq; i++) {
                     double e = fabs(fabs(res[i].dist) - q.dref[i]) / s->mass.r_max;
                     if (e > 1e-10 || !res[i].converged || res[i].iter > 15)
-                        fprintf(stderr, "%s kind %s p %.17g %.17g %.17g d %.17g ref %.17g it %d conv %d\n",
+                        fprintf(stderr, "%s kind %s p %.17g %.17g %.17g d %.17g ref %.17g it %d conv %d starts %d\n",
                                 nm, ref_kind_name[q.kind[i]], q.p[3 * i], q.p[3 * i + 1],
                                 q.p[3 * i + 2], res[i].dist, q.dref[i], res[i].iter,
-                                res[i].converged);
+                                res[i].converged, res[i].starts);
                 }
             }
             free_queries(&q);
@@ -177,8 +188,11 @@ int main(int argc, char **argv)
         qset q = make_queries(s, ns, 77);
         printf("## Speed against error, %s, xyz degree %d, %zu queries of the mix, one core\n\n",
                "Ottawa-sand-anm-20001", NRAD + 1, ns);
-        printf("| method | start | tol | converged | max err / size | mean it | max it | "
-               "us/query | queries/s | speed-up vs paper HW |\n|---|---|---|---|---|---|---|---|---|---|\n");
+        printf("| method | start | tol | converged | err > 1e-10 size | max err / size | mean it | "
+               "max it | mean starts | us/query | queries/s | speed-up vs paper HW |\n"
+               "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        /* global: 1 = --global, -1 = Newton without the basin check (the
+         * previous default, local only) */
         struct { int m, start; double tol; int global; } cfg[] = {
             {SH_PROJ_HUWALLNER, SH_PROJ_START_SCAN, 1e-5, 0},
             {SH_PROJ_FIRST, SH_PROJ_START_SCAN, 1e-5, 0},
@@ -190,6 +204,8 @@ int main(int argc, char **argv)
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, 0},
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-10, 0},
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, -1},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, -1},
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 1},
         };
         const char *mname[] = {"newton", "first", "huwallner"};
@@ -202,16 +218,20 @@ int main(int argc, char **argv)
                 sh_proj_opts_paper(&o, cfg[c].m);
             o.start = cfg[c].start;
             o.tol = cfg[c].tol;
-            o.global = cfg[c].global;
-            size_t nn = cfg[c].global ? (ns < 2000 ? ns : 2000) : ns;
-            stats st = run(s, ix, &q, &o, nn, res);
+            o.global = cfg[c].global > 0;
+            if (cfg[c].global < 0)
+                o.basin_check = 0;
+            size_t nn = cfg[c].global > 0 ? (ns < 2000 ? ns : 2000) : ns;
+            stats st = run(s, ix, &q, &o, nn, res, cfg[c].global > 0 ? 1 : 3);
             double us = 1e6 * st.secs / st.n;
             if (c == 0)
                 base = us;
-            printf("| %s%s | %s | %g | %d/%d | %.2e | %.2f | %d | %.3f | %.0f | %.1f |\n",
-                   mname[cfg[c].m], cfg[c].global ? " --global" : "",
-                   cfg[c].start ? "65x65 scan" : "k-d index", cfg[c].tol, st.nconv, st.n,
-                   st.maxerr, st.sumit / st.n, st.maxit, us, 1e6 / us, base / us);
+            printf("| %s%s | %s | %g | %d/%d | %d | %.2e | %.2f | %d | %.2f | %.3f | %.0f | %.1f |\n",
+                   mname[cfg[c].m],
+                   cfg[c].global > 0 ? " --global" : cfg[c].global < 0 ? " (no basin check)" : "",
+                   cfg[c].start ? "65x65 scan" : "block index", cfg[c].tol, st.nconv, st.n,
+                   st.wrong, st.maxerr, st.sumit / st.n, st.maxit, st.sumst / st.n, us, 1e6 / us,
+                   base / us);
             fflush(stdout);
         }
         /* batch, both cores */

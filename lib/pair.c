@@ -142,17 +142,6 @@ void sh_pair_param_norm(int *chart, double *t, double *p)
 }
 
 /* ---- per-shape data -----------------------------------------------------*/
-static int cell_of(const sh_pair_shape *ps, const double x[3], int ijk[3])
-{
-    for (int k = 0; k < 3; k++) {
-        int c = (int)floor((x[k] - ps->lo[k]) * ps->inv_h);
-        if (c < 0) c = 0;
-        if (c >= ps->dim[k]) c = ps->dim[k] - 1;
-        ijk[k] = c;
-    }
-    return (ijk[2] * ps->dim[1] + ijk[1]) * ps->dim[0] + ijk[0];
-}
-
 sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
 {
     if (!s || !s->prepared) {
@@ -169,9 +158,8 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
     memcpy(ps->c, s->mass.centroid, sizeof ps->c);
     ps->xv = malloc(3 * PNV * sizeof(double));
     ps->nv = malloc(3 * PNV * sizeof(double));
-    ps->citem = malloc(PNV * sizeof(int));
     ps->qf = malloc(9 * PNV * sizeof(double));
-    if (!ps->xv || !ps->nv || !ps->citem || !ps->qf)
+    if (!ps->xv || !ps->nv || !ps->qf)
         goto nomem;
     double *ph = th + PNV;
     for (int v = 0; v < PNV; v++)
@@ -318,43 +306,6 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
             ps->ssph[4 * sb + 3] = r * (1 + 1e-12);
         }
     }
-    /* spatial index */
-    double hi[3];
-    for (int k = 0; k < 3; k++) {
-        ps->lo[k] = INFINITY;
-        hi[k] = -INFINITY;
-    }
-    for (int v = 0; v < PNV; v++)
-        for (int k = 0; k < 3; k++) {
-            ps->lo[k] = fmin(ps->lo[k], ps->xv[3 * v + k]);
-            hi[k] = fmax(hi[k], ps->xv[3 * v + k]);
-        }
-    ps->h = fmax(1.5 * ps->cover, 1e-3 * ps->rmax);
-    ps->inv_h = 1.0 / ps->h;
-    size_t ncell = 1;
-    for (int k = 0; k < 3; k++) {
-        ps->dim[k] = (int)floor((hi[k] - ps->lo[k]) * ps->inv_h) + 1;
-        if (ps->dim[k] > 256) ps->dim[k] = 256;
-        ncell *= ps->dim[k];
-    }
-    ps->cstart = calloc(ncell + 1, sizeof(int));
-    if (!ps->cstart)
-        goto nomem;
-    int *cellof = (int *)sp; /* reuse scratch */
-    for (int v = 0; v < PNV; v++) {
-        int ijk[3];
-        cellof[v] = cell_of(ps, ps->xv + 3 * v, ijk);
-        ps->cstart[cellof[v] + 1]++;
-    }
-    for (size_t c = 0; c < ncell; c++)
-        ps->cstart[c + 1] += ps->cstart[c];
-    int *fill = malloc(ncell * sizeof(int));
-    if (!fill)
-        goto nomem;
-    memcpy(fill, ps->cstart, ncell * sizeof(int));
-    for (int v = 0; v < PNV; v++)
-        ps->citem[fill[cellof[v]]++] = v;
-    free(fill);
     /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
     for (int f = 0; f < 6; f++) {
         int a = f / 2, b = (a + 1) % 3, cc = (a + 2) % 3;
@@ -395,8 +346,6 @@ void sh_pair_shape_free(sh_pair_shape *ps)
     free(ps->xv);
     free(ps->nv);
     free(ps->qf);
-    free(ps->cstart);
-    free(ps->citem);
     free(ps->bx);
     free(ps->bid);
     free(ps);
@@ -824,23 +773,6 @@ int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
 }
 
 /* ---- candidate vertices -------------------------------------------------*/
-/* Body-frame AABB of a world box. */
-static void box_to_body(const sh_pair_body *b, const double box[6], double lo[3], double hi[3])
-{
-    for (int k = 0; k < 3; k++) {
-        lo[k] = INFINITY;
-        hi[k] = -INFINITY;
-    }
-    for (int c = 0; c < 8; c++) {
-        double xw[3] = {box[c & 1], box[2 + ((c >> 1) & 1)], box[4 + ((c >> 2) & 1)]}, xb[3];
-        world_to_body(b, xw, xb);
-        for (int k = 0; k < 3; k++) {
-            lo[k] = fmin(lo[k], xb[k]);
-            hi[k] = fmax(hi[k], xb[k]);
-        }
-    }
-}
-
 static int in_box(const double box[6], const double x[3])
 {
     return x[0] >= box[0] && x[0] <= box[1] && x[1] >= box[2] && x[1] <= box[3] &&
@@ -851,106 +783,6 @@ static int in_box(const double box[6], const double x[3])
  * (body units); returns the vertex or -1, *d2 its squared distance.  Exact:
  * cubes of cells of growing half-width r around x's cell are searched until
  * the best distance is below r h (everything outside the cube is farther). */
-static int index_nearest(const sh_pair_shape *ps, const double x[3], double rad, double *d2)
-{
-    int c0[3];
-    for (int k = 0; k < 3; k++) {
-        double f = floor((x[k] - ps->lo[k]) * ps->inv_h);
-        if (f < -1e6) f = -1e6;
-        if (f > 1e6) f = 1e6;
-        c0[k] = (int)f;
-    }
-    double best = rad * rad;
-    int bv = -1;
-    int rmax = (int)ceil(rad * ps->inv_h) + 1;
-    for (int r = 1; r <= rmax; r++) {
-        int lo[3], hi[3];
-        for (int k = 0; k < 3; k++) {
-            lo[k] = c0[k] - r;
-            hi[k] = c0[k] + r;
-            if (lo[k] < 0) lo[k] = 0;
-            if (hi[k] >= ps->dim[k]) hi[k] = ps->dim[k] - 1;
-        }
-        if (lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2])
-            for (int cz = lo[2]; cz <= hi[2]; cz++)
-                for (int cy = lo[1]; cy <= hi[1]; cy++) {
-                    int base = (cz * ps->dim[1] + cy) * ps->dim[0];
-                    int shell = abs(cz - c0[2]) == r || abs(cy - c0[1]) == r || r == 1;
-                    for (int cx = lo[0]; cx <= hi[0]; cx++) {
-                        if (!shell && abs(cx - c0[0]) != r)
-                            continue; /* inner cells were searched at r - 1 */
-                        int c = base + cx;
-                        for (int q = ps->cstart[c]; q < ps->cstart[c + 1]; q++) {
-                            int v = ps->citem[q];
-                            const double *y = ps->xv + 3 * v;
-                            double dx = x[0] - y[0], dy = x[1] - y[1], dz = x[2] - y[2];
-                            double e = dx * dx + dy * dy + dz * dz;
-                            if (e < best) {
-                                best = e;
-                                bv = v;
-                            }
-                        }
-                    }
-                }
-        double clear = r * ps->h; /* x is inside cell c0: the cube's
-                                     boundary is at least r h away */
-        if (best <= clear * clear)
-            break;
-    }
-    *d2 = best;
-    return bv;
-}
-
-/* Collect vertices of body P inside the world box `box` (and within the
- * sphere (ctr, srad)); stamp them and store world positions.  Returns count
- * written to w->list starting at *cnt. */
-static void collect(const sh_pair_body *P, const double box[6], const sh_pair_body *Q,
-                    double rho, sh_pair_ws *w, unsigned gen, int *cnt)
-{
-    const double *ctr = Q->pose.pos;
-    double srad = Q->radius + rho;
-    const sh_pair_shape *ps = P->ps;
-    double lo[3], hi[3];
-    box_to_body(P, box, lo, hi);
-    int cl[3], ch[3];
-    for (int k = 0; k < 3; k++) {
-        cl[k] = (int)floor((lo[k] - ps->lo[k]) * ps->inv_h);
-        ch[k] = (int)floor((hi[k] - ps->lo[k]) * ps->inv_h);
-        if (cl[k] < 0) cl[k] = 0;
-        if (ch[k] >= ps->dim[k]) ch[k] = ps->dim[k] - 1;
-        if (cl[k] > ch[k])
-            return;
-    }
-    double sr2 = srad * srad;
-    for (int cz = cl[2]; cz <= ch[2]; cz++)
-        for (int cy = cl[1]; cy <= ch[1]; cy++) {
-            int base = (cz * ps->dim[1] + cy) * ps->dim[0];
-            for (int q = ps->cstart[base + cl[0]]; q < ps->cstart[base + ch[0] + 1]; q++) {
-                int v = ps->citem[q];
-                double *xw = w->xw + 3 * v;
-                vertex_world(P, v, xw);
-                if (!in_box(box, xw))
-                    continue;
-                double dx = xw[0] - ctr[0], dy = xw[1] - ctr[1], dz = xw[2] - ctr[2];
-                double r2 = dx * dx + dy * dy + dz * dz;
-                if (r2 > sr2)
-                    continue;
-                /* radial support bound: a point farther from Q's centroid
-                 * than Q's support along that direction (+ rho) is farther
-                 * than rho from Q */
-                double rr = sqrt(r2);
-                if (rr > rho) {
-                    double d[3] = {dx / rr, dy / rr, dz / rr}, db[3];
-                    mattvec(Q->R, d, db);
-                    if (rr > Q->pose.scale * sh_pair_support(Q->ps, db) + rho)
-                        continue;
-                }
-                w->stamp[v] = gen;
-                w->list[(*cnt)++] = v;
-            }
-        }
-}
-
 typedef struct seed {
     double val;
     int v, nb;
@@ -981,8 +813,6 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
         if (!(box[2 * k + 1] >= box[2 * k]))
             return 0;
     }
-    (void)collect;
-    (void)index_nearest;
     /* P's body frame -> Q's body frame: x_Q = M x_P + t */
     const sh_pair_shape *pps = P->ps, *qs = Q->ps;
     double k = P->pose.scale / Q->pose.scale, iq = 1.0 / Q->pose.scale, M[9], t[3], dp[3];

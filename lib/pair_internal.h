@@ -34,11 +34,6 @@ struct sh_pair_shape {
     double *nv;             /* 3 * PNV outward unit normals */
     double *qf;             /* 7 * PNV: dual tangent basis (2 x 3: the rows
                                of (J^T J)^-1 J^T) and L, 2M, N */
-    /* uniform grid index over the vertices */
-    double lo[3], h, inv_h;
-    int dim[3];
-    int *cstart;            /* dim0*dim1*dim2 + 1 */
-    int *citem;             /* PNV vertex ids, sorted by cell */
     /* vertex blocks (body frame): centre xyz + radius, vertex ranges into
      * the block-ordered arrays bx, by, bz (positions) and bid (vertex ids) */
     double bsph[4 * NBLK];

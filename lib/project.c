@@ -26,6 +26,17 @@
 #define POLE_SIN 0.3420201433256687   /* sin(20 deg): switch chart below */
 #define GLOBAL_MAX_CELLS 400000
 #define GLOBAL_MAX_LEVEL 40
+/* blocks of BW x BW vertices for the nearest-vertex search and the basin
+ * check (65 = 13 x 5) */
+#define BW 5
+#define NBL (NG / BW)
+#define NBK (NBL * NBL)
+#define BV (BW * BW)
+#define HS_SAFETY 1.25      /* sampled cell radius x this */
+#define R2S_SAFETY 1.5      /* sampled tangent-plane remainder x this */
+#define SEED_MAX 64         /* basin check: seeds kept per query */
+#define RUN_MAX 12          /* basin check: extra Newton runs per query */
+
 
 /* ---- small vector helpers ---------------------------------------------*/
 static inline double dot(const double a[3], const double b[3])
@@ -50,6 +61,7 @@ typedef struct kd_node {
 
 typedef struct root_cell {
     double x[3], xt[3], xp[3];
+    double n[3];        /* unit normal of the tangent plane (xt x xp) */
     double rad;         /* rigorous radius of the cell's surface patch about x */
     double r2;          /* rigorous second-order Taylor remainder bound */
 } root_cell;
@@ -70,6 +82,20 @@ struct sh_proj_index {
     double hmax;
     int radial;         /* 1 if x(theta, phi) = r u(theta, phi) about the
                            body origin (anm shapes): radial test is exact */
+    /* blocks (BW x BW vertices), structure of arrays */
+    double *bc;         /* 3 x NBK block centres: x[NBK], y[NBK], z[NBK] */
+    double *brad;       /* NBK: max |x_k - c| over the block's vertices */
+    double *bcov;       /* NBK: max |x_k - c| + hs_k: the block's patch */
+    double *bv;         /* block b: bv[3 BV b ...]: BV x, BV y, BV z */
+    int *bvid;          /* NV: grid index of the block-ordered vertices */
+    double *hs;         /* NV: sampled cell radius (x HS_SAFETY) */
+    double *r2s;        /* NV: sampled |x(c + d) - x(c) - J d| bound over the
+                           cell (x R2S_SAFETY) */
+    struct vstart {     /* NV: order-2 start data on the Newton chart */
+        sh_surf_point sp;
+        double t, ph;
+        int chart;
+    } *vs;
 };
 
 struct sh_proj_ws {
@@ -79,6 +105,12 @@ struct sh_proj_ws {
     size_t cap;
     struct gcell { double t, p, ht, hp; int level; } *stack;
     int *cand;          /* NV: range-query results */
+    /* basin check scratch */
+    double dcb[NBK];    /* |p - block centre| */
+    double *lbv;        /* NV: cell lower bounds of this query */
+    unsigned *mark;     /* NV: == stamp when lbv is valid (live cell) */
+    unsigned stamp;
+    int *live;          /* NV: live cells of this query */
 };
 
 sh_proj_ws *sh_proj_ws_alloc(int N)
@@ -93,7 +125,10 @@ sh_proj_ws *sh_proj_ws_alloc(int N)
     w->cap = 4096;
     w->stack = malloc(w->cap * sizeof *w->stack);
     w->cand = malloc(NV * sizeof(int));
-    if (!w->ev || !w->stack || !w->cand) {
+    w->lbv = malloc(NV * sizeof(double));
+    w->mark = calloc(NV, sizeof(unsigned));
+    w->live = malloc(NV * sizeof(int));
+    if (!w->ev || !w->stack || !w->cand || !w->lbv || !w->mark || !w->live) {
         sh_proj_ws_free(w);
         return NULL;
     }
@@ -107,6 +142,9 @@ void sh_proj_ws_free(sh_proj_ws *w)
     sh_eval_ws_free(w->ev);
     free(w->stack);
     free(w->cand);
+    free(w->lbv);
+    free(w->mark);
+    free(w->live);
     free(w);
 }
 
@@ -205,6 +243,86 @@ static double taylor_r2(const sh_surf_point *sp, double ht, double hp, int N,
 static inline double vtheta(int i) { return (i + 0.5) * M_PI / NG; }
 static inline double vphi(int j) { return 2.0 * M_PI * j / NG; }
 
+/* Sampled per-cell data (5 x 5 samples over each root cell, corners
+ * included): the cell radius hs about the vertex and the remainder r2s of
+ * the tangent-plane approximation x(c) + J d, both with safety factors (the
+ * basin check, docs/CONTACT.md); the order-2 start data of every vertex on
+ * the chart Newton uses there; the blocks.  ix->v, ix->cells filled. */
+static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
+{
+    const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
+    enum { NS = 5, NSS = NS * NS };
+    double th[NSS], ph[NSS];
+    sh_surf_point sp[NSS];
+    for (int k = 0; k < NV; k++) {
+        const root_cell *rc = &ix->cells[k];
+        double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0, e = 0;
+        for (int a = 0; a < NS; a++)
+            for (int b = 0; b < NS; b++) {
+                th[a * NS + b] = tc + ht * (2.0 * a / (NS - 1) - 1);
+                ph[a * NS + b] = pc + hp * (2.0 * b / (NS - 1) - 1);
+            }
+        sh_shape_eval_batch(s, 0, NSS, th, ph, 0, sp, ev);
+        for (int q = 0; q < NSS; q++) {
+            double dt = th[q] - tc, dp = ph[q] - pc, d[3], l[3];
+            for (int c = 0; c < 3; c++) {
+                d[c] = sp[q].x[c] - rc->x[c];
+                l[c] = d[c] - rc->xt[c] * dt - rc->xp[c] * dp;
+            }
+            h = fmax(h, norm(d));
+            e = fmax(e, norm(l));
+        }
+        ix->hs[k] = HS_SAFETY * h + 1e-13 * ix->size;
+        ix->r2s[k] = R2S_SAFETY * e + 1e-13 * ix->size;
+        ix->hcell[k] = ix->hs[k];
+    }
+    ix->hmax = 0;
+    for (int k = 0; k < NV; k++)
+        ix->hmax = fmax(ix->hmax, ix->hcell[k]);
+    /* start data */
+    for (int k = 0; k < NV; k++) {
+        struct vstart *v = &ix->vs[k];
+        double t = vtheta(k / NG), p = vphi(k % NG);
+        v->chart = 0;
+        if (sin(t) < POLE_SIN) {
+            sh_chart_map(0, t, p, &v->t, &v->ph);
+            v->chart = 1;
+        } else {
+            v->t = t;
+            v->ph = p;
+        }
+        sh_shape_eval(s, v->chart, v->t, v->ph, 2, &v->sp, ev);
+    }
+    /* blocks */
+    for (int bi = 0; bi < NBL; bi++)
+        for (int bj = 0; bj < NBL; bj++) {
+            int b = bi * NBL + bj, q = 0;
+            double c[3] = {0, 0, 0};
+            for (int a = 0; a < BW; a++)
+                for (int e = 0; e < BW; e++, q++) {
+                    int k = (bi * BW + a) * NG + bj * BW + e;
+                    ix->bvid[b * BV + q] = k;
+                    for (int d = 0; d < 3; d++) {
+                        ix->bv[3 * BV * b + d * BV + q] = ix->v[3 * k + d];
+                        c[d] += ix->v[3 * k + d] / BV;
+                    }
+                }
+            double rad = 0, cov = 0;
+            for (q = 0; q < BV; q++) {
+                int k = ix->bvid[b * BV + q];
+                double d[3] = {ix->v[3 * k] - c[0], ix->v[3 * k + 1] - c[1],
+                               ix->v[3 * k + 2] - c[2]};
+                rad = fmax(rad, norm(d));
+                cov = fmax(cov, norm(d) + ix->hs[k]);
+            }
+            for (int d = 0; d < 3; d++)
+                ix->bc[d * NBK + b] = c[d];
+            ix->brad[b] = rad * (1 + 1e-13) + 1e-300;
+            ix->bcov[b] = cov * (1 + 1e-13);
+        }
+    return 0;
+}
+
 sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
 {
     if (!s || !s->prepared) {
@@ -222,7 +340,17 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->nodes = malloc(2 * (NV / LEAF + 2) * 2 * sizeof(kd_node));
     ix->cells = malloc(NV * sizeof(root_cell));
     ix->hcell = malloc(NV * sizeof(double));
-    if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells)
+    ix->bc = malloc(3 * NBK * sizeof(double));
+    ix->brad = malloc(NBK * sizeof(double));
+    ix->bcov = malloc(NBK * sizeof(double));
+    ix->bv = malloc(3 * NV * sizeof(double));
+    ix->bvid = malloc(NV * sizeof(int));
+    ix->hs = malloc(NV * sizeof(double));
+    ix->r2s = malloc(NV * sizeof(double));
+    ix->vs = malloc(NV * sizeof *ix->vs);
+    if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
+        !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
+        !ix->r2s || !ix->vs)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
     const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
@@ -241,6 +369,7 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
             memcpy(rc->x, sp[l].x, sizeof rc->x);
             memcpy(rc->xt, sp[l].xt, sizeof rc->xt);
             memcpy(rc->xp, sp[l].xp, sizeof rc->xp);
+            sh_surf_normal(&sp[l], rc->n);
             rc->r2 = taylor_r2(&sp[l], ht, hp, s->N, ix->Mnorm);
             rc->rad = (norm(sp[l].xt) * ht + norm(sp[l].xp) * hp + rc->r2) *
                       (1 + 1e-12);
@@ -254,24 +383,9 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
         i += cnt;
     }
     ix->radial = radial;
-    /* sampled cell radii: corners and edge midpoints of each cell */
-    ix->hmax = 0;
-    for (int k = 0; k < NV; k++) {
-        double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0;
-        for (int a = -1; a <= 1; a++)
-            for (int b = -1; b <= 1; b++) {
-                if (!a && !b)
-                    continue;
-                sh_surf_point q;
-                sh_shape_eval(s, 0, tc + a * ht, pc + b * hp, 0, &q, ev);
-                double d[3] = {q.x[0] - ix->v[3 * k], q.x[1] - ix->v[3 * k + 1],
-                               q.x[2] - ix->v[3 * k + 2]};
-                h = fmax(h, norm(d));
-            }
-        ix->hcell[k] = 1.25 * h;
-        ix->hmax = fmax(ix->hmax, ix->hcell[k]);
-    }
     ix->size = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
+    if (build_sampled(s, ix, ev))
+        goto nomem;
     memcpy(ix->centroid, s->mass.centroid, sizeof ix->centroid);
     for (int k = 0; k < NV; k++)
         ix->perm[k] = k;
@@ -298,6 +412,14 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->nodes);
     free(ix->cells);
     free(ix->hcell);
+    free(ix->bc);
+    free(ix->brad);
+    free(ix->bcov);
+    free(ix->bv);
+    free(ix->bvid);
+    free(ix->hs);
+    free(ix->r2s);
+    free(ix->vs);
     free(ix);
 }
 
@@ -306,49 +428,68 @@ const double *sh_proj_vertex(const sh_proj_index *ix, int v)
     return ix->v + 3 * v;
 }
 
-/* Exact floating-point comparisons: d2 is computed from the same doubles
- * with the same expression as a brute-force scan; a subtree is skipped only
- * if its plane bound (a true lower bound in floating point, by monotonicity
- * of rounding) is strictly larger than the best d2, so ties are visited and
- * broken by the lowest grid index. */
-int sh_proj_nearest_vertex(const sh_proj_index *ix, const double p[3],
-                           double *d2out)
+/* Nearest vertex through the blocks.  d2 is computed from the same doubles
+ * with the same expression as a brute-force scan; a block is skipped only
+ * when its sphere bound |p - c| - rad exceeds the best distance by a margin
+ * far above the rounding of the bound (1e-12 relative), so ties are visited
+ * and broken by the lowest grid index: the answer is bit-identical to the
+ * scan.  dcb[NBK] receives |p - c_b| for every block (the basin check reuses
+ * it). */
+static inline void block_scan(const sh_proj_index *ix, int b, const double p[3],
+                              double *bd, int *best)
 {
-    int stack[64], sp = 0, best = -1;
-    double bd = INFINITY;
-    double bnd[64];
-    stack[sp] = 0;
-    bnd[sp++] = 0.0;
-    while (sp) {
-        sp--;
-        int id = stack[sp];
-        if (bnd[sp] > bd)
-            continue;
-        const kd_node *nd = &ix->nodes[id];
-        if (nd->axis < 0) {
-            for (int k = nd->lo; k < nd->hi; k++) {
-                const double *q = ix->pv + 3 * k;
-                double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
-                double d2 = dx * dx + dy * dy + dz * dz;
-                int g = ix->perm[k];
-                if (d2 < bd || (d2 == bd && g < best)) {
-                    bd = d2;
-                    best = g;
-                }
-            }
-            continue;
+    const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV;
+    const int *id = ix->bvid + BV * b;
+    for (int q = 0; q < BV; q++) {
+        double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2];
+        double d2 = dx * dx + dy * dy + dz * dz;
+        if (d2 < *bd || (d2 == *bd && id[q] < *best)) {
+            *bd = d2;
+            *best = id[q];
         }
-        double diff = p[nd->axis] - nd->split, b2 = diff * diff;
-        int nearc = diff <= 0 ? nd->lo : nd->hi, farc = diff <= 0 ? nd->hi : nd->lo;
-        /* far child first on the stack (popped last) */
-        stack[sp] = farc;
-        bnd[sp++] = b2;
-        stack[sp] = nearc;
-        bnd[sp++] = 0.0;
+    }
+}
+
+static int nearest_blocks(const sh_proj_index *ix, const double p[3],
+                          double *dcb, double *d2out)
+{
+    const double *cx = ix->bc, *cy = cx + NBK, *cz = cy + NBK;
+    for (int b = 0; b < NBK; b++) {
+        double dx = cx[b] - p[0], dy = cy[b] - p[1], dz = cz[b] - p[2];
+        dcb[b] = sqrt(dx * dx + dy * dy + dz * dz);
+    }
+    int first = 0;
+    double fl = INFINITY;
+    for (int b = 0; b < NBK; b++) {
+        double l = dcb[b] - ix->brad[b];
+        if (l < fl) {
+            fl = l;
+            first = b;
+        }
+    }
+    double bd = INFINITY;
+    int best = -1;
+    block_scan(ix, first, p, &bd, &best);
+    double sb = sqrt(bd);
+    for (int b = 0; b < NBK; b++) {
+        if (b == first)
+            continue;
+        double l = dcb[b] - ix->brad[b];
+        if (l > sb + 1e-12 * (dcb[b] + ix->brad[b]))
+            continue;
+        block_scan(ix, b, p, &bd, &best);
+        sb = sqrt(bd);
     }
     if (d2out)
         *d2out = bd;
     return best;
+}
+
+int sh_proj_nearest_vertex(const sh_proj_index *ix, const double p[3],
+                           double *d2out)
+{
+    double dcb[NBK];
+    return nearest_blocks(ix, p, dcb, d2out);
 }
 
 /* All vertices with squared distance < r2 (grid indices into out). */
@@ -388,6 +529,7 @@ void sh_proj_opts_default(sh_proj_opts *o)
     o->start = SH_PROJ_START_INDEX;
     o->sign_check = 1;
     o->multi_start = 0;
+    o->basin_check = 1;
 }
 
 void sh_proj_opts_paper(sh_proj_opts *o, int method)
@@ -399,6 +541,7 @@ void sh_proj_opts_paper(sh_proj_opts *o, int method)
     o->start = SH_PROJ_START_SCAN;
     o->sign_check = 0;
     o->multi_start = 0;
+    o->basin_check = 0;
 }
 
 /* ---- helpers ---------------------------------------------------------------*/
@@ -537,22 +680,30 @@ static int tr_step(double E, double F, double G, double H00, double H01,
     return newton;
 }
 
+/* Newton from (chart, t, ph); sp0 (may be NULL) is the order-2 surface point
+ * there, precomputed (index vertices: then (t, ph) is canonical and away from
+ * the chart's poles). */
 static int newton_local(const sh_shape *s, const double p[3], int chart,
-                        double t, double ph, const sh_proj_opts *o, double scale,
+                        double t, double ph, const sh_surf_point *sp0,
+                        const sh_proj_opts *o, double scale,
                         sh_proj_result *r, sh_eval_ws *ev)
 {
     sh_surf_point sp, tr;
     int it = 0, conv = 0;
     const double tol = o->tol * scale;
-    canon(&t, &ph);
-    if (sin(t) < POLE_SIN) {
-        double t2, p2;
-        sh_chart_map(chart, t, ph, &t2, &p2);
-        chart = !chart;
-        t = t2;
-        ph = p2;
+    if (sp0) {
+        sp = *sp0;
+    } else {
+        canon(&t, &ph);
+        if (sin(t) < POLE_SIN) {
+            double t2, p2;
+            sh_chart_map(chart, t, ph, &t2, &p2);
+            chart = !chart;
+            t = t2;
+            ph = p2;
+        }
+        sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
     }
-    sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
     double rv[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
     double f = 0.5 * dot(rv, rv);
     double trust = 0.25 * scale;        /* metric trust radius, length */
@@ -624,6 +775,8 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
     r->theta = t;
     r->phi = ph;
     r->iter = it;
+    r->evals = it;
+    r->starts = 1;
     r->converged = conv;
     finish_chart(s, p, chart, t, ph, &sp, r, ev);
     return SH_OK;
@@ -710,6 +863,8 @@ static int paper_local(const sh_shape *s, const double p[3], int chart,
     r->theta = t;
     r->phi = ph;
     r->iter = it;
+    r->evals = it;
+    r->starts = 1;
     r->converged = conv;
     finish_chart(s, p, chart, t, ph, &sp, r, ev);
     return SH_OK;
@@ -810,6 +965,43 @@ static double box_dist(const double w[3], const double u[3], const double v[3],
     return best;
 }
 
+/* Same, faster (the basin check's sampled bounds): squared edge distances
+ * from the expanded quadratic form, one square root.  Rounding of the
+ * expansion ~1e-16 |w|^2, so not used by the rigorous global mode. */
+static inline double clampd(double x, double h) { return x < -h ? -h : x > h ? h : x; }
+static double box_dist_fast(const double w[3], const double u[3], const double v[3],
+                       double ha, double hb)
+{
+    double E = dot(u, u), F = dot(u, v), G = dot(v, v);
+    double gu = dot(w, u), gv = dot(w, v), det = E * G - F * F, ww = dot(w, w);
+    /* |w + a u + b v|^2 = ww + 2 (a gu + b gv) + a^2 E + 2 a b F + b^2 G */
+#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
+    if (det > 1e-12 * E * G) {
+        double a = -(G * gu - F * gv) / det, b = -(E * gv - F * gu) / det;
+        if (fabs(a) <= ha && fabs(b) <= hb) {
+            double y[3];
+            for (int c = 0; c < 3; c++)
+                y[c] = w[c] + a * u[c] + b * v[c];
+            return norm(y);
+        }
+    }
+    double best = INFINITY;
+    for (int e = 0; e < 4; e++) {
+        double a, b;
+        if (e < 2) {
+            a = e ? ha : -ha;
+            b = clampd(G > 0 ? -(gv + a * F) / G : 0, hb);
+        } else {
+            b = e == 3 ? hb : -hb;
+            a = clampd(E > 0 ? -(gu + b * F) / E : 0, ha);
+        }
+        double q = Q2(a, b);
+        best = q < best ? q : best;
+    }
+#undef Q2
+    return sqrt(best > 0 ? best : 0);
+}
+
 static int push(sh_proj_ws *w, size_t *n, double t, double p, double ht,
                 double hp, int level)
 {
@@ -865,7 +1057,7 @@ static int global_search(const sh_shape *s, const sh_proj_index *ix,
         if (lb >= best - eps)
             continue;
         if (norm(wv) < best - eps) {
-            newton_local(s, p, 0, c.t, c.p, o, scale, &tr, w->ev);
+            newton_local(s, p, 0, c.t, c.p, NULL, o, scale, &tr, w->ev);
             total_iter += tr.iter;
             if (fabs(tr.dist) < best && tr.converged) {
                 best = fabs(tr.dist);
@@ -883,6 +1075,7 @@ static int global_search(const sh_shape *s, const sh_proj_index *ix,
                     return SH_ENOMEM;
     }
     r->iter = total_iter;
+    r->evals = total_iter;
     r->converged = r->converged && certified;
     return SH_OK;
 }
@@ -924,7 +1117,7 @@ int sh_project_point_from(const sh_shape *s, const double p[3], int chart,
         return rc;
     double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
     if (o->method == SH_PROJ_NEWTON)
-        return newton_local(s, p, chart ? 1 : 0, theta, phi, o, scale, r, w->ev);
+        return newton_local(s, p, chart ? 1 : 0, theta, phi, NULL, o, scale, r, w->ev);
     return paper_local(s, p, chart ? 1 : 0, theta, phi, o, r, w->ev);
 }
 
@@ -974,7 +1167,7 @@ static void multi_start(const sh_shape *s, const sh_proj_index *ix,
             break;
         sh_proj_result tr;
         double t = vtheta(pick / NG), ph = vphi(pick % NG);
-        newton_local(s, p, 0, t, ph, o, scale, &tr, w->ev);
+        newton_local(s, p, 0, t, ph, NULL, o, scale, &tr, w->ev);
         total += tr.iter;
         ADD_DIR(t, ph);
         {
@@ -988,6 +1181,153 @@ static void multi_start(const sh_shape *s, const sh_proj_index *ix,
     }
 #undef ADD_DIR
     r->iter = total;
+}
+
+/* ---- basin check (default Newton) ------------------------------------------
+ * Every surface point lies in one of the 65 x 65 root cells; for cell k the
+ * sampled bounds give |p - x(u)| >= |p - x_k| - hs_k and
+ * |p - x(u)| >= dist(p, parallelogram x_k + J_k d) - r2s_k.  A cell is *live*
+ * if both bounds are below the best distance d (it could hold a closer
+ * point); blocks whose sphere |p - c_b| - bcov_b is >= d hold no live cell.
+ * Live cells near a foot already found (|x_k - foot| <= ZONE hs_k: the
+ * foot's cell and its neighbours) are explained by it.  Every other live
+ * cell that is a local minimum of the bound over the live cells
+ * (8-neighbourhood, across the poles) seeds a Newton run from its vertex, in
+ * increasing order of the bound, while the bound is still below the best
+ * distance.  No live cell left unexplained = the answer is the global one
+ * up to the sampling of hs, r2s (docs/CONTACT.md). */
+/* root cell (grid index) holding the foot of r */
+static int foot_cell(const sh_proj_result *r)
+{
+    double t = r->theta, ph = r->phi;
+    if (r->chart)
+        sh_chart_map(1, r->theta, r->phi, &t, &ph);
+    int i = (int)(t / (M_PI / NG)), j = (int)floor(ph / (2 * M_PI / NG) + 0.5);
+    i = i < 0 ? 0 : i >= NG ? NG - 1 : i;
+    j = ((j % NG) + NG) % NG;
+    return i * NG + j;
+}
+
+/* First Newton (trust-region) step from vertex k's precomputed data, as
+ * newton_local takes it; the result canonical and on the chart away from its
+ * poles.  Returns 1 if there is no step (degenerate metric). */
+static int explained(int k, const int *done, int nd)
+{
+    for (int f = 0; f < nd; f++)
+        if (done[f] == k)
+            return 1;
+    return 0;
+}
+
+static int grid_nbrs(int k, int out[8])
+{
+    int i = k / NG, j = k % NG, n = 0;
+    for (int di = -1; di <= 1; di++)
+        for (int dj = -1; dj <= 1; dj++) {
+            if (!di && !dj)
+                continue;
+            int ii = i + di, jj = j + dj;
+            if (ii < 0 || ii >= NG) {   /* across the pole */
+                ii = i;
+                jj = j + NG / 2 + dj;
+            }
+            jj = ((jj % NG) + NG) % NG;
+            out[n++] = ii * NG + jj;
+        }
+    return n;
+}
+
+static void basin_check(const sh_shape *s, const sh_proj_index *ix,
+                        const double p[3], const sh_proj_opts *o, double scale,
+                        int v0, sh_proj_result *r, sh_proj_ws *w)
+{
+    const double ht0 = 0.5 * M_PI / NG, hp0 = M_PI / NG, eps = 1e-11 * scale;
+    int done[3 * RUN_MAX + 3], nd = 0, nl = 0, total = r->iter, runs = 0;
+    double best = r->converged ? fabs(r->dist) : INFINITY;
+    done[nd++] = v0;
+    if (r->converged)
+        done[nd++] = foot_cell(r);
+    if (++w->stamp == 0) {
+        memset(w->mark, 0, NV * sizeof(unsigned));
+        w->stamp = 1;
+    }
+    const unsigned stamp = w->stamp;
+    /* live cells */
+    for (int b = 0; b < NBK; b++) {
+        if (w->dcb[b] - ix->bcov[b] >= best - eps)
+            continue;
+        const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV;
+        const int *id = ix->bvid + BV * b;
+        for (int q = 0; q < BV; q++) {
+            int k = id[q];
+            double wv[3] = {x[q] - p[0], y[q] - p[1], z[q] - p[2]};
+            /* |p - x_k| - hs_k >= best - eps, without the square root */
+            double t = best - eps + ix->hs[k];
+            if (t <= 0 || dot(wv, wv) >= t * t * (1 + 1e-15))
+                continue;
+            const root_cell *rc = &ix->cells[k];
+            /* every point of the tangent parallelogram is at least the
+             * plane distance away: the same bound, cheaper first */
+            if (fabs(dot(wv, rc->n)) - ix->r2s[k] >= best - eps)
+                continue;
+            double lb = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0) - ix->r2s[k];
+            if (lb >= best - eps)
+                continue;
+            w->lbv[k] = lb;
+            w->mark[k] = stamp;
+            w->live[nl++] = k;
+        }
+    }
+    /* seeds: unexplained local minima of the bound over the live cells */
+    int seed[SEED_MAX], ns = 0;
+    for (int q = 0; q < nl; q++) {
+        int k = w->live[q], nb[8], ismin = 1;
+        if (explained(k, done, nd))
+            continue;
+        int nn = grid_nbrs(k, nb);
+        for (int e = 0; e < nn && ismin; e++) {
+            int m = nb[e];
+            if (w->mark[m] == stamp &&
+                (w->lbv[m] < w->lbv[k] || (w->lbv[m] == w->lbv[k] && m < k)))
+                ismin = 0;
+        }
+        if (!ismin)
+            continue;
+        /* insertion by bound (ties: lower index) */
+        int pos = ns < SEED_MAX ? ns : SEED_MAX - 1;
+        if (ns == SEED_MAX && !(w->lbv[k] < w->lbv[seed[pos]]))
+            continue;
+        while (pos > 0 && (w->lbv[seed[pos - 1]] > w->lbv[k] ||
+                           (w->lbv[seed[pos - 1]] == w->lbv[k] && seed[pos - 1] > k))) {
+            seed[pos] = seed[pos - 1];
+            pos--;
+        }
+        seed[pos] = k;
+        if (ns < SEED_MAX)
+            ns++;
+    }
+    for (int q = 0; q < ns && runs < RUN_MAX; q++) {
+        int k = seed[q];
+        if (w->lbv[k] >= best - eps)
+            break;
+        if (explained(k, done, nd))
+            continue;
+        done[nd++] = k;
+        const struct vstart *vs = &ix->vs[k];
+        sh_proj_result tr;
+        newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, &tr, w->ev);
+        runs++;
+        total += tr.iter;
+        tr.evals = tr.iter;
+        if (tr.converged)
+            done[nd++] = foot_cell(&tr);
+        if (tr.converged && fabs(tr.dist) < best) {
+            best = fabs(tr.dist);
+            *r = tr;
+        }
+    }
+    r->evals = total;
+    r->starts = 1 + runs;
 }
 
 static int scan_nearest(const sh_shape *s, const sh_proj_index *ix,
@@ -1043,13 +1383,27 @@ int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
         return SH_EUSAGE;
     double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
     int v = o->start == SH_PROJ_START_SCAN ? scan_nearest(s, ix, p, w->ev)
-                                           : sh_proj_nearest_vertex(ix, p, NULL);
+                                           : nearest_blocks(ix, p, w->dcb, NULL);
     double t0 = vtheta(v / NG), p0 = vphi(v % NG);
     if (o->method == SH_PROJ_NEWTON) {
-        newton_local(s, p, 0, t0, p0, o, scale, r, w->ev);
+        if (ix) {
+            const struct vstart *vs = &ix->vs[v];
+            newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, r, w->ev);
+        } else {
+            newton_local(s, p, 0, t0, p0, NULL, o, scale, r, w->ev);
+        }
+        r->starts = 1;
+        r->evals = r->iter;
+        if (ix && o->basin_check && !o->global) {
+            if (o->start == SH_PROJ_START_SCAN)
+                nearest_blocks(ix, p, w->dcb, NULL);
+            basin_check(s, ix, p, o, scale, v, r, w);
+        }
         if (ix && o->multi_start)
             multi_start(s, ix, p, o, scale, v, r, w);
     } else {
+        r->starts = 1;
+        r->evals = r->iter;
         paper_local(s, p, 0, t0, p0, o, r, w->ev);
     }
     int disagree = 0;

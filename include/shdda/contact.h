@@ -11,7 +11,10 @@
  *                      with a trust region and a positive-definiteness check
  *                      (gradient/Cauchy step otherwise), chart switching near
  *                      the chart poles, started from the nearest grid vertex
- *                      found through a spatial index (no brute-force scan).
+ *                      found through a spatial index (no brute-force scan),
+ *                      then the basin check (opts.basin_check): restarts from
+ *                      every cell whose sampled lower bound could hold a
+ *                      closer point (docs/CONTACT.md).
  *   SH_PROJ_FIRST      paper Eq. 43-45, first-order geometric iteration.
  *   SH_PROJ_HUWALLNER  paper Eq. 46-50, second-order (Hu & Wallner 2005).
  * The two paper methods start at the nearest vertex of the 65 x 65 grid
@@ -70,12 +73,18 @@ typedef struct sh_proj_opts {
     int multi_start;/* Newton: 1 = also start from every vertex that could lie
                        in a better basin (sampled cell radii; heuristic, slow:
                        measured 5x; --global is the rigorous mode) */
+    int basin_check;/* Newton: 1 (default) = after the local run, find the
+                       root cells whose sampled lower bounds are below the
+                       distance found; start Newton from each that is a local
+                       minimum of the bound and holds neither the start nor a
+                       foot already found (sampled, not rigorous: see
+                       docs/CONTACT.md "Basin check") */
 } sh_proj_opts;
 
 /* Defaults: method NEWTON, tol 1e-12, max_iter 30, global 0, stop INCREMENT,
- * start INDEX, sign_check 1, multi_start 0.  sh_proj_opts_paper: the paper's setting for
- * `method`: tol 1e-5 rad, max_iter 50, start SCAN, sign_check 0,
- * multi_start 0. */
+ * start INDEX, sign_check 1, multi_start 0, basin_check 1.
+ * sh_proj_opts_paper: the paper's setting for `method`: tol 1e-5 rad,
+ * max_iter 50, start SCAN, sign_check 0, multi_start 0, basin_check 0. */
 void sh_proj_opts_default(sh_proj_opts *o);
 void sh_proj_opts_paper(sh_proj_opts *o, int method);
 
@@ -85,11 +94,15 @@ typedef struct sh_proj_result {
     double dist;        /* signed distance |p - foot|, < 0 inside */
     double theta, phi;  /* foot parameters in chart `chart` */
     int chart;          /* 0 or 1 */
-    int iter;           /* iterations of the local solver (global: total) */
+    int iter;           /* iterations of the local run that produced the
+                           foot (global: total over all runs) */
     int converged;      /* 1 if the stop rule was met within max_iter */
     double grad_norm;   /* certificate: sqrt(((p-x).xt)^2/E + ((p-x).xp)^2/G)
                            i.e. the tangential part of p - foot (length unit);
                            0 at an exact critical point */
+    int starts;         /* local runs made (1 + basin-check restarts) */
+    int evals;          /* surface evaluations of all local runs (= iter
+                           with one run; global mode: as iter) */
 } sh_proj_result;
 
 /* Per-shape index over the body-frame 65 x 65 vertices (+ cell bounds for

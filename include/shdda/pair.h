@@ -46,8 +46,8 @@ extern "C" {
 #define SH_PAIR_GRID 65     /* the paper's 65 x 65 vertex grid (sh_shape_grid) */
 
 /* ---- per-shape data (body frame, read-only after alloc) -----------------
- * Holds the 65 x 65 grid vertices and outward normals, a uniform-grid spatial
- * index over them, the covering radius (every surface point lies within
+ * Holds the 65 x 65 grid vertices and outward normals, blocks of vertices
+ * with bounding spheres (the candidate search), the covering radius (every surface point lies within
  * `cover` of a grid vertex: the bound on the between-vertex bulge), a coarse
  * 16 x 17 vertex subset with its own covering radius, and a cube map of the
  * support function h(d) = max_x d.(x - c) used for the external boxes. */

@@ -60,12 +60,14 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     double *buf = malloc(128 * 256 * sizeof(double)), sites[3 * 100], foot[3];
     int ns = ref_concave_sites(s, sites, 100);
     unsigned long long st = seed;
-    sh_proj_opts o, og;
+    sh_proj_opts o, og, o0;
     sh_proj_opts_default(&o);
     og = o;
     og.global = 1;
-    int nconv = 0, maxit = 0, wrong = 0, gbad = 0, gunc = 0, ng = 0, sbad = 0;
-    long sumit = 0;
+    o0 = o;
+    o0.basin_check = 0;
+    int nconv = 0, maxit = 0, wrong = 0, wrong0 = 0, gbad = 0, gunc = 0, ng = 0, sbad = 0;
+    long sumit = 0, sumev = 0;
     double maxe_g = 0;
     for (size_t i = 0; i < n; i++) {
         double p[3];
@@ -77,9 +79,20 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
         nconv += r.converged;
         sumit += r.iter;
         maxit = r.iter > maxit ? r.iter : maxit;
-        /* default is local: a different (worse) local minimum counts as wrong */
+        sumev += r.evals;
+        CHECK(r.evals >= r.iter && r.starts >= 1, "evals %d iter %d starts %d", r.evals, r.iter,
+              r.starts);
+        /* a different (worse) local minimum counts as wrong */
         double e = fabs(fabs(r.dist) - dref) / s->mass.r_max;
         wrong += e > 1e-10;
+        {   /* the same query without the basin check (the local method alone) */
+            sh_proj_result r0;
+            sh_project_point(s, ix, p, &o0, &r0, w);
+            wrong0 += fabs(fabs(r0.dist) - dref) / s->mass.r_max > 1e-10;
+            /* the check only ever replaces the foot by a closer one */
+            CHECK(fabs(r.dist) <= fabs(r0.dist) * (1 + 1e-13) + 1e-13 * s->mass.r_max,
+                  "basin check %g worse than local %g", r.dist, r0.dist);
+        }
         /* the certificate is the tangential residual: ~rounding when converged */
         if (r.converged)
             CHECK(r.grad_norm <= 1e-11 * s->mass.r_max, "certificate %g", r.grad_norm);
@@ -102,17 +115,24 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     CHECK(nconv == (int)n, "%d of %zu converged", nconv, n);
     CHECK((double)sumit / n <= 5.0, "mean iterations %.2f", (double)sumit / n);
     CHECK(maxit <= 15, "max iterations %d", maxit);
-    /* the local default lands in a non-global basin for a few % of the mix
-     * (measured 0.5 % at 10^5 queries, docs/CONTACT.md); bar at 2 % */
-    CHECK(wrong <= (int)(0.02 * n) + 1, "%d of %zu in a wrong basin", wrong, n);
+    /* the local method alone lands in a non-global basin for 0.5-1.5 % of
+     * the mix; with the basin check the measured rate is ~0.1 % (concave
+     * features finer than a grid cell, docs/CONTACT.md): bar 2 of 600, and
+     * never more than without the check */
+    CHECK(wrong <= 2, "%d of %zu in a wrong basin (%d without the basin check)", wrong, n, wrong0);
+    CHECK(wrong <= wrong0, "basin check: %d wrong, local alone %d", wrong, wrong0);
+    /* cost: the extra runs are ~0.7 per query on this mix (measured) */
+    CHECK((double)sumev / n <= 10.0, "mean evaluations %.2f", (double)sumev / n);
     CHECK(sbad == 0, "%d inside points with a non-negative distance", sbad);
     /* global: every point within 1e-10 x size of the reference */
     CHECK(gbad == 0, "global: %d of %d off (max err %.3g)", gbad, ng, maxe_g);
     /* certification can hit the cell cap on near-flat distance fields
      * (docs/CONTACT.md, weak points): tolerated for at most 1 in 20 */
     CHECK(gunc * 20 <= ng, "global: %d of %d not certified", gunc, ng);
-    printf("# %s: converged %d/%zu, mean it %.2f, max it %d, wrong basin %d, global max err %.2e, uncertified %d/%d\n",
-           s->name, nconv, n, (double)sumit / n, maxit, wrong, maxe_g, gunc, ng);
+    printf("# %s: converged %d/%zu, mean it %.2f, max it %d, mean evals %.2f, wrong basin %d "
+           "(without the check %d), global max err %.2e, uncertified %d/%d\n",
+           s->name, nconv, n, (double)sumit / n, maxit, (double)sumev / n, wrong, wrong0, maxe_g,
+           gunc, ng);
     free(buf);
     sh_proj_ws_free(w);
     sh_eval_ws_free(ev);

@@ -31,6 +31,11 @@ static void rand_quat(double q[4])
     for (int k = 0; k < 4; k++) q[k] /= n;
 }
 
+static double v3d(const double a[3], const double b[3])
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
 static void surf_world(const sh_pose *p, int chart, double t, double ph, double x[3])
 {
     sh_surf_point sp;
@@ -268,6 +273,196 @@ static void test_support_points(void)
     sh_pair_ws_free(ws);
 }
 
+/* A grain resting on a plane in a stable pose touches it at three points:
+ * every one must be a contact.  The pose: the down direction d minimising
+ * the support function H(d) = max_i d.(x_i - c) over a dense body-frame grid
+ * (200 x 400; a local minimum is a stable rest, and at a local minimum of
+ * this max of linear functions three points are active), found by a compass
+ * search on the sphere (plus rotation along a two-point edge) from both
+ * ends of the three principal axes; the minimum with the most support
+ * clusters is used.  Reference support points: clusters (farther
+ * apart than 0.05 x size) of grid points within 1e-4 x size of the plane.
+ * The continuous surface dips below the grid's plane by at most the
+ * between-sample bulge (~1e-5 x size at this density): each cluster must
+ * have a contact within 0.05 x size with |gap| <= 2e-4. */
+static double support_h(const double *x, int n, const double c[3], const double d[3])
+{
+    double h = -INFINITY;
+    for (int i = 0; i < n; i++) {
+        double y[3] = {x[3 * i] - c[0], x[3 * i + 1] - c[1], x[3 * i + 2] - c[2]};
+        h = fmax(h, v3d(y, d));
+    }
+    return h;
+}
+
+static void test_resting_pose(void)
+{
+    enum { NT = 200, NP = 400, NPT = NT * NP };
+    double *x = malloc(3 * NPT * sizeof(double));
+    CHECK(sh_shape_grid(S, NT, NP, x, EW) == SH_OK, "grid");
+    const double *c = S->mass.centroid;
+    const double R0 = S->mass.r_max;
+    double best = INFINITY, dbest[3] = {0, 0, 0};
+    int bestn = -1;
+    for (int st0 = 0; st0 < 6; st0++) {   /* both ends of the three axes */
+        int ax = 2 - st0 / 2, sg = st0 % 2 ? -1 : 1;
+        double d[3] = {sg * S->mass.axes[ax], sg * S->mass.axes[3 + ax], sg * S->mass.axes[6 + ax]};
+        double h = support_h(x, NPT, c, d);
+        for (double st = 0.2; st > 1e-7;) {
+            double t1[3], t2[3], ref[3] = {1, 0, 0};
+            if (fabs(d[0]) > 0.9) { ref[0] = 0; ref[1] = 1; }
+            t1[0] = d[1] * ref[2] - d[2] * ref[1];
+            t1[1] = d[2] * ref[0] - d[0] * ref[2];
+            t1[2] = d[0] * ref[1] - d[1] * ref[0];
+            double l = sqrt(v3d(t1, t1));
+            for (int k = 0; k < 3; k++) t1[k] /= l;
+            t2[0] = d[1] * t1[2] - d[2] * t1[1];
+            t2[1] = d[2] * t1[0] - d[0] * t1[2];
+            t2[2] = d[0] * t1[1] - d[1] * t1[0];
+            int moved = 0;
+            for (int j = 0; j < 8 && !moved; j++) {
+                double a = j * M_PI / 4, dn[3];
+                for (int k = 0; k < 3; k++) dn[k] = d[k] + st * (cos(a) * t1[k] + sin(a) * t2[k]);
+                l = sqrt(v3d(dn, dn));
+                for (int k = 0; k < 3; k++) dn[k] /= l;
+                double hn = support_h(x, NPT, c, dn);
+                if (hn < h) {
+                    h = hn;
+                    memcpy(d, dn, sizeof d);
+                    moved = 1;
+                }
+            }
+            if (!moved) {
+                /* stalled on an edge of the normal fan: two active points a,
+                 * b; H decreases only by rotating d about the line ab */
+                int ia = -1, ib = -1;
+                for (int i = 0; i < NPT; i++) {
+                    double y[3] = {x[3 * i] - c[0], x[3 * i + 1] - c[1], x[3 * i + 2] - c[2]};
+                    if (v3d(y, d) < h - 1e-9 * R0)
+                        continue;
+                    if (ia < 0)
+                        ia = i;
+                    else {
+                        double q[3] = {x[3 * i] - x[3 * ia], x[3 * i + 1] - x[3 * ia + 1],
+                                       x[3 * i + 2] - x[3 * ia + 2]};
+                        if (sqrt(v3d(q, q)) > 0.05 * R0)
+                            ib = i;
+                    }
+                }
+                if (ia >= 0 && ib >= 0) {
+                    double e[3] = {x[3 * ib] - x[3 * ia], x[3 * ib + 1] - x[3 * ia + 1],
+                                   x[3 * ib + 2] - x[3 * ia + 2]}, f[3];
+                    l = sqrt(v3d(e, e));
+                    for (int k = 0; k < 3; k++) e[k] /= l;
+                    f[0] = e[1] * d[2] - e[2] * d[1];
+                    f[1] = e[2] * d[0] - e[0] * d[2];
+                    f[2] = e[0] * d[1] - e[1] * d[0];
+                    for (int sgn = -1; sgn <= 1 && !moved; sgn += 2) {
+                        double dn[3];
+                        for (int k = 0; k < 3; k++) dn[k] = cos(st) * d[k] + sgn * sin(st) * f[k];
+                        double hn = support_h(x, NPT, c, dn);
+                        if (hn < h) {
+                            h = hn;
+                            memcpy(d, dn, sizeof d);
+                            moved = 1;
+                        }
+                    }
+                }
+            }
+            if (!moved) st *= 0.5;
+        }
+        /* number of support clusters at this minimum */
+        double cl0[16][3];
+        int n0 = 0;
+        for (int i = 0; i < NPT; i++) {
+            double y[3] = {x[3 * i] - c[0], x[3 * i + 1] - c[1], x[3 * i + 2] - c[2]};
+            if (v3d(y, d) < h - 1e-4 * R0)
+                continue;
+            int k = 0;
+            for (; k < n0; k++) {
+                double q[3] = {x[3 * i] - cl0[k][0], x[3 * i + 1] - cl0[k][1], x[3 * i + 2] - cl0[k][2]};
+                if (sqrt(v3d(q, q)) < 0.05 * R0)
+                    break;
+            }
+            if (k == n0 && n0 < 16)
+                memcpy(cl0[n0++], x + 3 * i, sizeof cl0[0]);
+        }
+        if (n0 > bestn) {
+            bestn = n0;
+            best = h;
+            memcpy(dbest, d, sizeof d);
+        }
+    }
+    /* pose: up = -dbest maps to +z, lowest point at z = 0 */
+    double n[3] = {-dbest[0], -dbest[1], -dbest[2]}, t1[3], t2[3], ref[3] = {1, 0, 0};
+    if (fabs(n[0]) > 0.9) { ref[0] = 0; ref[1] = 1; }
+    t1[0] = n[1] * ref[2] - n[2] * ref[1];
+    t1[1] = n[2] * ref[0] - n[0] * ref[2];
+    t1[2] = n[0] * ref[1] - n[1] * ref[0];
+    double l = sqrt(v3d(t1, t1));
+    for (int k = 0; k < 3; k++) t1[k] /= l;
+    t2[0] = n[1] * t1[2] - n[2] * t1[1];
+    t2[1] = n[2] * t1[0] - n[0] * t1[2];
+    t2[2] = n[0] * t1[1] - n[1] * t1[0];
+    double R[9] = {t1[0], t1[1], t1[2], t2[0], t2[1], t2[2], n[0], n[1], n[2]};
+    sh_pose p;
+    sh_pose_identity(&p);
+    sh_mat_to_quat(R, p.q);
+    p.scale = 1.0 / R0;
+    p.pos[2] = p.scale * best;
+    /* reference clusters */
+    double cl[16][3];
+    int ncl = 0;
+    for (int i = 0; i < NPT; i++) {
+        double xw[3];
+        sh_pose_apply(&p, S, x + 3 * i, xw);
+        if (xw[2] > 1e-4)
+            continue;
+        int k = 0;
+        for (; k < ncl; k++) {
+            double d[3] = {xw[0] - cl[k][0], xw[1] - cl[k][1], xw[2] - cl[k][2]};
+            if (sqrt(v3d(d, d)) < 0.05)
+                break;
+        }
+        if (k == ncl && ncl < 16)
+            memcpy(cl[ncl++], xw, sizeof xw);
+    }
+    sh_wall w;
+    double p0[3] = {0, 0, 0}, nz[3] = {0, 0, 1};
+    sh_wall_plane(&w, p0, nz, NULL);
+    sh_pair_body A;
+    sh_pair_body_set(&A, S, PS, &p, NULL);
+    sh_pair_opts o;
+    sh_pair_opts_default(&o, 1.0);
+    o.d_contact = 2e-3;
+    sh_pair_contact cs[16];
+    int nc = 0;
+    sh_pair_ws *ws = sh_pair_ws_alloc(S->N);
+    CHECK(sh_wall_contacts(&A, &w, &o, 16, cs, &nc, ws, NULL) == SH_OK, "wall contacts");
+    if (nc > 16)
+        nc = 16;
+    int found = 0;
+    double gmax = 0;
+    for (int q = 0; q < ncl; q++) {
+        int hit = 0;
+        for (int k = 0; k < nc; k++) {
+            double d[3] = {cs[k].a[0] - cl[q][0], cs[k].a[1] - cl[q][1], cs[k].a[2] - cl[q][2]};
+            if (sqrt(v3d(d, d)) <= 0.05 && fabs(cs[k].gap) <= 2e-4) {
+                hit = 1;
+                gmax = fmax(gmax, fabs(cs[k].gap));
+            }
+        }
+        found += hit;
+    }
+    /* a stable rest on this grain has three support points (measured) */
+    CHECK(ncl >= 3, "resting pose has %d support clusters", ncl);
+    CHECK(found == ncl, "resting pose: %d of %d support points found (%d contacts)", found, ncl, nc);
+    printf("#   resting pose: %d support points (reference), %d contacts within 2e-3 x size, %d found, "
+           "max |gap| %.2e\n", ncl, nc, found, gmax);
+    sh_pair_ws_free(ws);
+    free(x);
+}
+
 int main(void)
 {
     sh_init();
@@ -285,6 +480,7 @@ int main(void)
     RUN(test_wall_distance);
     RUN(test_walls_vs_bruteforce);
     RUN(test_support_points);
+    RUN(test_resting_pose);
     sh_eval_ws_free(EW);
     sh_pair_shape_free(PS);
     sh_shape_free(S);
