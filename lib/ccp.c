@@ -24,6 +24,8 @@ struct ccp_ws {
     double *ddf;        /* 6 nb: copy of the force-free increments */
     double *u, *ut, *Fu, *Fut, *e, *d, *tau, *s;   /* 2 per contact */
     double *tdir;       /* paper: 3 per contact, the fixed tangent */
+    /* APGD: 3 per contact each (scaled forces z = r / sc, gradients) */
+    double *x, *xo, *y, *gx, *gxo, *gy, *q0, *sc, *sfr;
 };
 
 ccp_ws *ccp_ws_alloc(int cap, int nb)
@@ -33,7 +35,7 @@ ccp_ws *ccp_ws_alloc(int cap, int nb)
         return NULL;
     w->cap = cap;
     w->nb = nb;
-    w->ddf = malloc((6 * (size_t)nb + 19 * (size_t)cap + 1) * sizeof(double));
+    w->ddf = malloc((6 * (size_t)nb + 19 * (size_t)cap + 27 * (size_t)cap + 1) * sizeof(double));
     if (!w->ddf) {
         free(w);
         return NULL;
@@ -47,6 +49,15 @@ ccp_ws *ccp_ws_alloc(int cap, int nb)
     w->tau = w->d + 2 * (size_t)cap;
     w->s = w->tau + 2 * (size_t)cap;
     w->tdir = w->s + 2 * (size_t)cap;
+    w->x = w->tdir + 3 * (size_t)cap;
+    w->xo = w->x + 3 * (size_t)cap;
+    w->y = w->xo + 3 * (size_t)cap;
+    w->gx = w->y + 3 * (size_t)cap;
+    w->gxo = w->gx + 3 * (size_t)cap;
+    w->gy = w->gxo + 3 * (size_t)cap;
+    w->q0 = w->gy + 3 * (size_t)cap;
+    w->sc = w->q0 + 3 * (size_t)cap;
+    w->sfr = w->sc + 3 * (size_t)cap;
     return w;
 }
 
@@ -393,6 +404,286 @@ int ccp_solve_paper(ccp_problem *pr, ccp_ws *w, ccp_result *res)
     res->residual = resid;
     work_terms(pr, w, res);
     return conv ? 0 : 1;
+}
+
+/* ---- APGD (default cone method) -------------------------------------------*/
+/* The exact Coulomb law as the fixed point of convex cone complementarity
+ * problems (De Saxce's modified velocity u + mu |u_t| e_n): for a frozen
+ * s = mu |u_t| each one is min 1/2 r.N r + (q + s e_n).r over the cone K,
+ * solved by Nesterov-accelerated projected gradient descent with adaptive
+ * step and gradient restart (Mazhar, Heyn, Negrut & Tasora 2015, Alg. 2),
+ * Jacobi-scaled (z = r / sc, sc = 1/sqrt(W_nn): unit diagonal).  s is updated
+ * from the current velocities whenever the residual of the frozen problem
+ * has fallen below half of the Coulomb residual (the mismatch of s is then
+ * what is left).  The gradient is affine in z, so the extrapolated point's
+ * gradient is combined from the last two (one operator evaluation per
+ * iteration, plus any backtracking).  Iterations are counted in operator
+ * evaluations, each costing about one Gauss-Seidel sweep. */
+
+/* relative velocity of A's point w.r.t. B's along (n, t1, t2) */
+static void rel_vel3(const ccp_problem *pr, const dda_contact *c, double *u)
+{
+    const double *da = pr->v + 6 * c->a;
+    double t[3], y[3];
+    cross3(da + 3, c->ra, t);
+    for (int j = 0; j < 3; j++) y[j] = da[j] + t[j];
+    if (c->b >= 0) {
+        const double *db = pr->v + 6 * c->b;
+        cross3(db + 3, c->rb, t);
+        for (int j = 0; j < 3; j++) y[j] -= db[j] + t[j];
+    } else if (pr->wall_vel) {
+        const double *wv = pr->wall_vel + 3 * (-1 - c->b);
+        for (int j = 0; j < 3; j++) y[j] -= wv[j];
+    }
+    u[0] = dot3(c->n, y);
+    u[1] = dot3(c->t1, y);
+    u[2] = dot3(c->t2, y);
+}
+
+/* Euclidean projection of p = (p_n, p_t1, p_t2) onto the admissible set
+ * {p_n >= 0, |p_t| <= coh + mu p_n} (a cone truncated by p_n >= 0 when
+ * coh > 0): in the half-plane (p_n, s = |p_t|) the nearest of the slanted
+ * edge and the face p_n = 0. */
+static void proj_set(double mu, double coh, int rows, double *p)
+{
+    if (rows != 3) {
+        if (p[0] < 0) p[0] = 0;
+        p[1] = p[2] = 0;
+        return;
+    }
+    double n = p[0], s = sqrt(p[1] * p[1] + p[2] * p[2]);
+    if (n >= 0 && s <= coh + mu * n)
+        return;
+    double n1 = (n + mu * (s - coh)) / (1 + mu * mu);
+    if (n1 < 0) n1 = 0;
+    double s1 = coh + mu * n1;
+    double d1 = (n - n1) * (n - n1) + (s - s1) * (s - s1);
+    double s2 = s < coh ? s : coh;
+    double d2 = n * n + (s - s2) * (s - s2);
+    double bn = n1, bs = s1;
+    if (d2 < d1) {
+        bn = 0;
+        bs = s2;
+    }
+    p[0] = bn;
+    if (s > 0) {
+        p[1] *= bs / s;
+        p[2] *= bs / s;
+    } else {
+        p[1] = p[2] = 0;
+    }
+}
+
+/* g = sc (bias e_n + J v(r) + s e_n), r = sc z; pr->v = v(r) on return */
+static void apgd_eval(ccp_problem *pr, ccp_ws *w, const double *z, double *g)
+{
+    memcpy(pr->v, w->ddf, 6 * (size_t)pr->nb * sizeof(double));
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        double sc = w->sc[k];
+        if (!(sc > 0))
+            continue;
+        double r[3] = {sc * z[3 * k], sc * z[3 * k + 1], sc * z[3 * k + 2]}, F[3];
+        if (r[0] == 0 && r[1] == 0 && r[2] == 0)
+            continue;
+        world_force(c, r, F);
+        apply_force(pr, c, F);
+    }
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        double sc = w->sc[k], u[3];
+        if (!(sc > 0)) {
+            g[3 * k] = g[3 * k + 1] = g[3 * k + 2] = 0;
+            continue;
+        }
+        rel_vel3(pr, c, u);
+        g[3 * k] = sc * (u[0] + c->bias + w->sfr[k]);
+        g[3 * k + 1] = c->rows == 3 ? sc * u[1] : 0.0;
+        g[3 * k + 2] = c->rows == 3 ? sc * u[2] : 0.0;
+    }
+}
+
+/* natural-map residuals (m/s) at z with gradient g: of the frozen problem
+ * (*r_in) and of the Coulomb law itself (returned):
+ * max_k W_nn |r - P(r - u'/W_nn)|, u' the (modified) relative velocity */
+static double apgd_resid(const ccp_problem *pr, const ccp_ws *w, const double *z, const double *g,
+                         double *r_in)
+{
+    double worst = 0, wi = 0;
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        double sc = w->sc[k];
+        if (!(sc > 0))
+            continue;
+        double r[3], u[3], p[3];
+        for (int j = 0; j < 3; j++) {
+            r[j] = sc * z[3 * k + j];
+            u[j] = g[3 * k + j] / sc;
+        }
+        double sc2 = sc * sc;
+        for (int pass = 0; pass < 2; pass++) {
+            double un = u[0];
+            if (pass == 1 && c->rows == 3)
+                un += c->mu * sqrt(u[1] * u[1] + u[2] * u[2]) - w->sfr[k];
+            p[0] = r[0] - sc2 * un;
+            p[1] = r[1] - sc2 * u[1];
+            p[2] = r[2] - sc2 * u[2];
+            proj_set(c->mu, c->coh, c->rows, p);
+            double e = sqrt((r[0] - p[0]) * (r[0] - p[0]) + (r[1] - p[1]) * (r[1] - p[1]) +
+                            (r[2] - p[2]) * (r[2] - p[2])) / sc2;
+            if (pass == 0 && e > wi) wi = e;
+            if (pass == 1 && e > worst) worst = e;
+        }
+    }
+    *r_in = wi;
+    return worst;
+}
+
+int ccp_solve_apgd(ccp_problem *pr, ccp_ws *w, ccp_result *res)
+{
+    memset(res, 0, sizeof *res);
+    const int nc = pr->nc, n3 = 3 * nc;
+    memcpy(w->ddf, pr->v, 6 * (size_t)pr->nb * sizeof(double));
+    for (int k = 0; k < nc; k++) {
+        dda_contact *c = &pr->c[k];
+        c->Wn = delassus(pr, c, c->n);
+        c->Wt = c->rows == 3 ? 0.5 * (delassus(pr, c, c->t1) + delassus(pr, c, c->t2)) : 0.0;
+        w->sc[k] = c->Wn > 0 ? 1.0 / sqrt(c->Wn) : 0.0;
+    }
+    if (nc == 0) {
+        work_terms(pr, w, res);
+        return 0;
+    }
+    warm_start(pr); /* c->p and pr->v = v(warm start) */
+    for (int k = 0; k < nc; k++) {
+        dda_contact *c = &pr->c[k];
+        double sc = w->sc[k], u[3];
+        for (int j = 0; j < 3; j++) w->x[3 * k + j] = sc > 0 ? c->p[j] / sc : 0.0;
+        w->sfr[k] = 0;
+        if (c->rows == 3) {
+            rel_vel3(pr, c, u);
+            w->sfr[k] = c->mu * sqrt(u[1] * u[1] + u[2] * u[2]);
+        }
+    }
+    double *x = w->x, *xo = w->xo, *y = w->y, *gx = w->gx, *gxo = w->gxo, *gy = w->gy;
+    apgd_eval(pr, w, x, gx);
+    int nev = 1, outer = 0, conv = 0;
+    double r_in, resid = apgd_resid(pr, w, x, gx, &r_in);
+    if (resid <= pr->tol)
+        conv = 1;
+    memcpy(y, x, n3 * sizeof(double));
+    memcpy(gy, gx, n3 * sizeof(double));
+    double L = 1.0, theta = 1.0;
+    while (!conv && nev < pr->max_iter) {
+        memcpy(xo, x, n3 * sizeof(double));
+        memcpy(gxo, gx, n3 * sizeof(double));
+        for (;;) { /* projected step from y, backtracking on L */
+            for (int k = 0; k < nc; k++) {
+                const dda_contact *c = &pr->c[k];
+                double *xk = x + 3 * k;
+                for (int j = 0; j < 3; j++) xk[j] = y[3 * k + j] - gy[3 * k + j] / L;
+                double sc = w->sc[k];
+                if (sc > 0) {
+                    /* the admissible set scales with z = r / sc */
+                    double p[3] = {sc * xk[0], sc * xk[1], sc * xk[2]};
+                    proj_set(c->mu, c->coh, c->rows, p);
+                    for (int j = 0; j < 3; j++) xk[j] = p[j] / sc;
+                } else {
+                    xk[0] = xk[1] = xk[2] = 0;
+                }
+            }
+            apgd_eval(pr, w, x, gx);
+            nev++;
+            /* f quadratic: f(x) <= f(y) + gy.(x-y) + L/2 |x-y|^2 is
+             * (x-y).(gx-gy) <= L |x-y|^2 (no cancellation) */
+            double dg = 0, d2 = 0;
+            for (int i = 0; i < n3; i++) {
+                double d = x[i] - y[i];
+                dg += d * (gx[i] - gy[i]);
+                d2 += d * d;
+            }
+            if (dg <= L * d2 * (1 + 1e-12) || nev >= pr->max_iter)
+                break;
+            L *= 2;
+        }
+        resid = apgd_resid(pr, w, x, gx, &r_in);
+        if (resid <= pr->tol) {
+            conv = 1;
+            break;
+        }
+        if (r_in <= 0.5 * resid) {
+            /* the frozen s is what is left: update it, restart */
+            outer++;
+            for (int k = 0; k < nc; k++) {
+                const dda_contact *c = &pr->c[k];
+                double sc = w->sc[k];
+                if (c->rows != 3 || !(sc > 0))
+                    continue;
+                double u1 = gx[3 * k + 1] / sc, u2 = gx[3 * k + 2] / sc;
+                double sn = c->mu * sqrt(u1 * u1 + u2 * u2);
+                gx[3 * k] += sc * (sn - w->sfr[k]);
+                w->sfr[k] = sn;
+            }
+            memcpy(y, x, n3 * sizeof(double));
+            memcpy(gy, gx, n3 * sizeof(double));
+            theta = 1.0;
+            continue;
+        }
+        double th2 = 0.5 * (-theta * theta + theta * sqrt(theta * theta + 4));
+        double bet = theta * (1 - theta) / (theta * theta + th2);
+        double gd = 0;
+        for (int i = 0; i < n3; i++) gd += gy[i] * (x[i] - xo[i]);
+        if (gd > 0) { /* gradient restart */
+            memcpy(y, x, n3 * sizeof(double));
+            memcpy(gy, gx, n3 * sizeof(double));
+            theta = 1.0;
+        } else {
+            for (int i = 0; i < n3; i++) {
+                y[i] = x[i] + bet * (x[i] - xo[i]);
+                gy[i] = gx[i] + bet * (gx[i] - gxo[i]);
+            }
+            theta = th2;
+        }
+        L *= 0.9;
+    }
+    /* pr->v = v(x) from the last evaluation */
+    for (int k = 0; k < nc; k++) {
+        dda_contact *c = &pr->c[k];
+        for (int j = 0; j < 3; j++) c->p[j] = w->sc[k] * x[3 * k + j];
+    }
+    res->iterations = nev;
+    res->outer = outer;
+    res->residual = resid;
+    work_terms(pr, w, res);
+    return conv ? 0 : 1;
+}
+
+/* natural-map residual (m/s) of the exact Coulomb law at the current forces
+ * and velocities pr->v: max_k W_nn |p - P(p - (u + mu |u_t| e_n)/W_nn)|,
+ * u = bias e_n + y the relative velocity.  The same measure for every
+ * solver (the paper mode's fixed-tangent law is not this one). */
+double ccp_cone_residual(const ccp_problem *pr)
+{
+    double worst = 0;
+    for (int k = 0; k < pr->nc; k++) {
+        const dda_contact *c = &pr->c[k];
+        double W = delassus(pr, c, c->n);
+        if (!(W > 0))
+            continue;
+        double u[3], p[3];
+        rel_vel3(pr, c, u);
+        u[0] += c->bias;
+        if (c->rows == 3)
+            u[0] += c->mu * sqrt(u[1] * u[1] + u[2] * u[2]);
+        else
+            u[1] = u[2] = 0;
+        for (int j = 0; j < 3; j++) p[j] = c->p[j] - u[j] / W;
+        proj_set(c->mu, c->coh, c->rows, p);
+        double e = W * sqrt((c->p[0] - p[0]) * (c->p[0] - p[0]) + (c->p[1] - p[1]) * (c->p[1] - p[1]) +
+                            (c->p[2] - p[2]) * (c->p[2] - p[2]));
+        if (e > worst) worst = e;
+    }
+    return worst;
 }
 
 /* relative displacement of A's point w.r.t. B's along e for increments dd */

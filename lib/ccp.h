@@ -44,8 +44,10 @@ typedef struct ccp_problem {
 } ccp_problem;
 
 typedef struct ccp_result {
-    int iterations;             /* sweeps (cone) / PC iterations (paper) */
-    int outer;                  /* paper: compatibility iterations */
+    int iterations;             /* sweeps (cone) / PC iterations (paper) /
+                                   operator evaluations (apgd) */
+    int outer;                  /* paper: compatibility iterations; apgd:
+                                   updates of the friction term s */
     double residual;            /* m/s */
     int n_active;               /* contacts with p_n > 0 */
     double friction_work;       /* J dissipated this step (>= 0) */
@@ -60,6 +62,14 @@ void ccp_ws_free(ccp_ws *w);
 /* Return 0 on convergence, 1 if max_iter was reached (best forces kept). */
 int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res);
 int ccp_solve_paper(ccp_problem *pr, ccp_ws *w, ccp_result *res);
+/* The same law as ccp_solve_cone (exact Coulomb, isotropic cone) by
+ * accelerated projected gradient descent with restarts (APGD) on De Saxce's
+ * fixed point; stops on the natural-map residual (ccp_cone_residual) <= tol.
+ * iterations counts operator evaluations (each about one PGS sweep). */
+int ccp_solve_apgd(ccp_problem *pr, ccp_ws *w, ccp_result *res);
+/* Natural-map residual (m/s) of the exact Coulomb law at the contacts'
+ * forces p and the velocities pr->v (after any solve). */
+double ccp_cone_residual(const ccp_problem *pr);
 
 /* Position correction: dd (6 per body: the step's increments) is changed
  * so that every contact's linearised end gap g0 + J dd >= -tol_pos.

@@ -17,6 +17,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <hdf5.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #include "shdda/pair.h"
 #include "dda_internal.h"
 #include "ccp.h"
@@ -81,10 +84,15 @@ struct sh_dda_ws {
     sh_pair_contact *pbuf;      /* per thread scratch, DDA_PER_PAIR each */
     dda_pair_cache *pc_new;     /* this step's pair caches (state->cap_pc) */
     int *pc_slot;               /* per candidate pair: slot in pc_new or -1 */
+    int *pthread, *pstart, *pcount; /* per candidate pair: thread, first
+                                   index and number of its contacts */
     int nc;
     dda_contact *c;
     ccp_ws *solver;
     int overflow;
+    double *wvel;               /* 3 per wall: prescribed wall velocity */
+    ccp_problem last_pr;        /* the last step's contact problem */
+    sh_dda_solve_info info;     /* and its solver details */
 };
 
 int dda_model_alloc_parts(sh_dda_model *m, sh_status *st)
@@ -201,13 +209,14 @@ sh_dda_ws *sh_dda_ws_alloc(const sh_dda_model *m)
     w->c = calloc(m->max_contacts, sizeof *w->c);
     int cap_pc = m->pair_cache ? 8 * m->nb + 64 : 0;
     w->pc_new = cap_pc ? calloc(cap_pc, sizeof *w->pc_new) : NULL;
-    w->pc_slot = calloc(w->cap_pairs, sizeof(int));
+    w->pc_slot = calloc(4 * (size_t)w->cap_pairs, sizeof(int));
     if ((cap_pc && !w->pc_new) || !w->pc_slot) {
         free(w->c);
         w->c = NULL;
     }
     w->solver = ccp_ws_alloc(m->max_contacts, nb);
-    if (!w->pb || !w->pw || !w->ddf || !w->order || !w->pws || !w->tbuf || !w->tcount ||
+    w->wvel = calloc(3 * (size_t)(nw ? nw : 1), sizeof(double));
+    if (!w->wvel || !w->pb || !w->pw || !w->ddf || !w->order || !w->pws || !w->tbuf || !w->tcount ||
         !w->pbuf || !w->c || !w->solver) {
         sh_dda_ws_free(w);
         return NULL;
@@ -228,6 +237,9 @@ sh_dda_ws *sh_dda_ws_alloc(const sh_dda_model *m)
     w->box = w->Iw + 9 * (size_t)nb;
     w->vv = w->box + 6 * (size_t)nb;
     w->pairs = w->order + nb;
+    w->pthread = w->pc_slot + w->cap_pairs;
+    w->pstart = w->pthread + w->cap_pairs;
+    w->pcount = w->pstart + w->cap_pairs;
     return w;
 }
 
@@ -251,7 +263,29 @@ void sh_dda_ws_free(sh_dda_ws *w)
     free(w->pc_new);
     free(w->pc_slot);
     ccp_ws_free(w->solver);
+    free(w->wvel);
     free(w);
+}
+
+void sh_dda_last_solve(const sh_dda_ws *w, sh_dda_solve_info *info)
+{
+    *info = w->info;
+    info->cone_residual = NAN;
+    if (w->last_pr.c && w->info.cone_residual == 0) /* cone law: measured on demand */
+        info->cone_residual = ccp_cone_residual(&w->last_pr);
+}
+
+void sh_dda_state_copy(const sh_dda_model *m, sh_dda_state *dst, const sh_dda_state *src)
+{
+    dst->step = src->step;
+    dst->time = src->time;
+    memcpy(dst->pos, src->pos, 19 * (size_t)m->nb * sizeof(double));
+    dst->ncache = src->ncache;
+    memcpy(dst->cache, src->cache, (size_t)m->max_contacts * sizeof *dst->cache);
+    dst->npc = src->npc;
+    if (dst->cap_pc)
+        memcpy(dst->pc, src->pc, (size_t)dst->cap_pc * sizeof *dst->pc);
+    dst->work = src->work;
 }
 
 /* ---- contact frame --------------------------------------------------------*/
@@ -330,6 +364,69 @@ static double rel_normal_velocity(const sh_dda_state *s, const dda_contact *c)
         for (int k = 0; k < 3; k++) vb[k] = s->vel[3 * c->b + k] + w[k];
     }
     return dot3(c->n, va) - dot3(c->n, vb);
+}
+
+/* linearised end-of-step gap g0 + J dd of contact c (walls: their
+ * prescribed motion in the step) */
+static double end_gap(const ccp_problem *pr, const double *dd, const dda_contact *c)
+{
+    const double *da = dd + 6 * c->a;
+    double t[3], ya, yb = 0;
+    cross3(da + 3, c->ra, t);
+    ya = dot3(c->n, da) + dot3(c->n, t);
+    if (c->b >= 0) {
+        const double *db = dd + 6 * c->b;
+        cross3(db + 3, c->rb, t);
+        yb = dot3(c->n, db) + dot3(c->n, t);
+    } else if (pr->wall_vel) {
+        yb = pr->dt * dot3(c->n, pr->wall_vel + 3 * (-1 - c->b));
+    }
+    return c->g0 + ya - yb;
+}
+
+/* The paper's separation-based scheme (Sec. 4.2, Fig. 15): while a pair of
+ * bodies overlaps at the end of the step, move both back by -k dd_last (each
+ * free body of an overlapping contact, once per cycle; k = overlap_k, 0.4),
+ * at most back to the start of the step.  The overlap check is the
+ * linearised end gap of this step's contacts (see docs/DDA.md).  Positions
+ * only: the velocities are left as the step computed them.  Returns the
+ * number of cycles. */
+static int separate(const sh_dda_model *m, const ccp_problem *pr, sh_dda_ws *w, double tol)
+{
+    const double k = m->overlap_k;
+    int ncyc = 0;
+    /* w->grow (the predicted motion, no longer needed) holds each body's
+     * fraction of dd already taken back */
+    for (int i = 0; i < m->nb; i++) w->grow[i] = 0;
+    for (int cyc = 0; cyc < 8; cyc++) {
+        int any = 0;
+        for (int q = 0; q < pr->nc; q++) {
+            const dda_contact *c = &pr->c[q];
+            if (end_gap(pr, w->dd, c) >= -tol)
+                continue;
+            int bs[2] = {c->a, c->b};
+            for (int j = 0; j < 2; j++) {
+                int i = bs[j];
+                if (i < 0 || m->inv_mass[i] == 0 || w->grow[i] >= 1.0 || w->grow[i] < 0)
+                    continue;
+                w->grow[i] = -1 - w->grow[i]; /* mark: taken back this cycle */
+                any = 1;
+            }
+        }
+        if (!any)
+            break;
+        ncyc++;
+        for (int i = 0; i < m->nb; i++) {
+            if (w->grow[i] >= 0)
+                continue;
+            double done = -1 - w->grow[i], next = fmin(done + k, 1.0);
+            /* dd_now = (1 - done) dd_orig  ->  (1 - next) dd_orig */
+            double f = done < 1.0 ? (1.0 - next) / (1.0 - done) : 0.0;
+            for (int j = 0; j < 6; j++) w->dd[6 * i + j] *= f;
+            w->grow[i] = next;
+        }
+    }
+    return ncyc;
 }
 
 /* ---- one step --------------------------------------------------------------*/
@@ -485,13 +582,26 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     }
     int T = w->nthreads;
     int fail = 0;
-#pragma omp parallel for num_threads(T) schedule(static, 1) reduction(| : fail)
-    for (int t = 0; t < T; t++) {
-        int lo = (int)((long)np * t / T), hi = (int)((long)np * (t + 1) / T);
-        int cnt = 0;
+    /* dynamic schedule (full searches cost 100x a warm-started refinement,
+     * so a static split leaves a thread idle); each pair's contacts land
+     * contiguously in its thread's buffer, and are merged below in pair
+     * order: the contact list is the same at any thread count and schedule.
+     * Few pairs: one thread (a parallel region costs more than they do). */
+#pragma omp parallel num_threads(T) if (T > 1 && np >= 64)
+    {
+#ifdef _OPENMP
+        int t = omp_get_thread_num();
+#else
+        int t = 0;
+#endif
+        int cnt = 0, tfail = 0;
         sh_pair_contact *buf = w->pbuf + (size_t)t * DDA_PER_PAIR;
-        for (int k = lo; k < hi; k++) {
+#pragma omp for schedule(dynamic, 4) nowait
+        for (int k = 0; k < np; k++) {
             int a = w->pairs[2 * k], b = w->pairs[2 * k + 1];
+            w->pthread[k] = t;
+            w->pstart[k] = cnt;
+            w->pcount[k] = 0;
             sh_pair_opts o;
             double size = b >= 0 ? fmax(m->r_out[a], m->r_out[b]) : m->r_out[a];
             sh_pair_opts_default(&o, size);
@@ -520,25 +630,33 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
             } else {
                 rc = sh_wall_contacts(&w->pb[a], &w->pw[-1 - b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);
             }
-            if (rc) { fail |= 1; continue; }
+            if (rc) { tfail |= 1; continue; }
             if (n > DDA_PER_PAIR) n = DDA_PER_PAIR;
             for (int q = 0; q < n; q++) {
-                if (cnt >= w->tcap) { fail |= 2; break; }
+                if (cnt >= w->tcap) { tfail |= 2; break; }
                 make_contact(m, s, w, a, b, &buf[q], &w->tbuf[t][cnt++]);
+                w->pcount[k]++;
             }
         }
         w->tcount[t] = cnt;
+        if (tfail) {
+#pragma omp atomic
+            fail |= tfail;
+        }
     }
     if (fail & 2)
         return sh_status_set(st, SH_ERANGE, "step %ld: more than %d contacts (raise --max-contacts)", s->step, w->tcap);
     if (fail & 1)
         return sh_status_set(st, SH_EUSAGE, "step %ld: contact detection failed", s->step);
     int nc = 0;
-    for (int t = 0; t < T; t++) {
-        if (nc + w->tcount[t] > m->max_contacts)
+    for (int k = 0; k < np; k++) {
+        int q = w->pcount[k];
+        if (!q)
+            continue;
+        if (nc + q > m->max_contacts)
             return sh_status_set(st, SH_ERANGE, "step %ld: more than %d contacts (raise --max-contacts)", s->step, m->max_contacts);
-        memcpy(w->c + nc, w->tbuf[t], w->tcount[t] * sizeof(dda_contact));
-        nc += w->tcount[t];
+        memcpy(w->c + nc, w->tbuf[w->pthread[k]] + w->pstart[k], q * sizeof(dda_contact));
+        nc += q;
     }
     w->nc = nc;
     if (s->cap_pc) {
@@ -575,15 +693,13 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
         .h = h, .dt = dt, .tol = m->tol / dt, .max_iter = m->max_iter, .omega = SOR_OMEGA, .cache = s->cache,
         .ncache = s->ncache, .match_dist = 0.05 * m->size_min, .wall_vel = NULL,
     };
-    double wvel[3 * 64];
-    if (m->nw <= 64) {
-        for (int k = 0; k < m->nw; k++)
-            for (int c = 0; c < 3; c++) wvel[3 * k + c] = m->walls[k].moving ? m->walls[k].vel[c] : 0.0;
-        pr.wall_vel = wvel;
-    }
+    for (int k = 0; k < m->nw; k++)
+        for (int c = 0; c < 3; c++) w->wvel[3 * k + c] = m->walls[k].moving ? m->walls[k].vel[c] : 0.0;
+    pr.wall_vel = w->wvel;
     ccp_result res;
-    int rc_solve = (m->solver == SH_SOLVER_PAPER) ? ccp_solve_paper(&pr, w->solver, &res)
-                                                   : ccp_solve_cone(&pr, w->solver, &res);
+    int rc_solve = m->solver == SH_SOLVER_PAPER         ? ccp_solve_paper(&pr, w->solver, &res)
+                   : m->cone_method == SH_SOLVER_APGD ? ccp_solve_apgd(&pr, w->solver, &res)
+                                                      : ccp_solve_cone(&pr, w->solver, &res);
 
     /* 5. Newmark: a1 from the end velocity, increments dd from a1 */
     for (int i = 0; i < nb; i++) {
@@ -602,10 +718,52 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
             memcpy(d, w->ddf + 6 * i, 6 * sizeof(double));
         }
     }
+    /* default mode: the rotation increment by the midpoint rule on the
+     * angular momentum, dr = dt I(R_1/2)^-1 (L0 + L1)/2 with R_1/2 =
+     * exp(dr/2) R0 (fixed point, 3 passes: contraction ~ |dr|), instead of
+     * Newmark's dt I0^-1 (L0 + L1)/2 with the start-of-step inertia: second
+     * order and time-symmetric for the free rigid body, so the rotational
+     * energy no longer drifts at O(dt).  The paper mode keeps Eq. 16/18. */
+    if (m->solver != SH_SOLVER_PAPER)
+        for (int i = 0; i < nb; i++) {
+            if (!(m->inv_mass[i] > 0))
+                continue;
+            double *d = w->dd + 6 * i, Lm[3], L1[3], base[3], t[3];
+            matvec(w->Iw + 9 * i, s->omega + 3 * i, Lm);
+            matvec(w->Iw + 9 * i, w->vv + 6 * i + 3, L1);
+            for (int k = 0; k < 3; k++) Lm[k] = 0.5 * (Lm[k] + L1[k]);
+            if (Lm[0] == 0 && Lm[1] == 0 && Lm[2] == 0)
+                continue;
+            matvec(w->Iw_inv + 9 * i, Lm, t);
+            for (int k = 0; k < 3; k++) base[k] = d[3 + k] - dt * t[k]; /* the non-inertial part */
+            for (int pass = 0; pass < 3; pass++) {
+                double hr[3] = {0.5 * d[3], 0.5 * d[4], 0.5 * d[5]}, q[4] = {1, 0, 0, 0}, Rh[9], Im[9];
+                quat_rotate(q, hr);
+                sh_quat_to_mat(q, Rh);
+                rotate_tensor(Rh, w->Iw_inv + 9 * i, Im);
+                matvec(Im, Lm, t);
+                for (int k = 0; k < 3; k++) d[3 + k] = base[k] + dt * t[k];
+            }
+        }
     /* position correction of what the step leaves overlapping (no velocity
      * change, so no kinetic energy is added) */
     int nproj = (nc && m->solver != SH_SOLVER_PAPER) ? ccp_project(&pr, w->dd, 1e-3 * m->d_overlap, 200) : 0;
-    (void)nproj;
+    int nsep = 0;
+    if (nc && (m->solver == SH_SOLVER_PAPER || m->correct_overlap))
+        nsep = separate(m, &pr, w, 1e-3 * m->d_overlap);
+    memset(&w->info, 0, sizeof w->info);
+    w->info.iterations = res.iterations;
+    w->info.outer = res.outer;
+    w->info.residual = res.residual;
+    w->info.cone_residual = m->solver == SH_SOLVER_PAPER ? 1.0 : 0.0; /* flag: see sh_dda_last_solve */
+    w->info.proj_sweeps = nproj;
+    w->info.separations = nsep;
+    w->info.end_overlap = 0;
+    for (int k = 0; k < nc; k++) {
+        double g = end_gap(&pr, w->dd, &w->c[k]);
+        if (-g > w->info.end_overlap) w->info.end_overlap = -g;
+    }
+    w->last_pr = pr;
     for (int i = 0; i < nb; i++) {
         const double *d = w->dd + 6 * i;
         if (m->inv_mass[i] > 0) {

@@ -10,6 +10,8 @@
 
 #define DDA_MAXV 16             /* wall polygon vertices */
 #define DDA_PER_PAIR 8          /* contacts kept per body pair / wall */
+/* default method for the cone law (docs/DDA.md, bench/bench_dda.c) */
+#define DDA_CONE_DEFAULT SH_SOLVER_PGS
 
 typedef struct dda_wall {
     int kind;                   /* 0 plane, 1 polygon */
@@ -42,7 +44,8 @@ struct sh_dda_model {
     double g[3];
     double dt, gamma, beta;
     long nsteps;
-    int solver;
+    int solver;                         /* SH_SOLVER_CONE or _PAPER */
+    int cone_method;                    /* SH_SOLVER_PGS or _APGD */
     double d_contact;                   /* NAN: derived per step */
     double d_overlap, tol;
     int max_iter, max_contacts, nthreads;

@@ -96,6 +96,14 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
     m->gamma = gamma;
     m->beta = beta;
     m->solver = o->solver >= 0 ? o->solver : (strcmp(run->solver, "paper") == 0 ? SH_SOLVER_PAPER : SH_SOLVER_CONE);
+    if (m->solver < 0 || m->solver > SH_SOLVER_APGD) {
+        free(m);
+        return sh_status_set(st, SH_EINVAL, "solver %d unknown", o->solver);
+    }
+    /* the cone law by its default method unless one is named */
+    m->cone_method = m->solver == SH_SOLVER_PGS || m->solver == SH_SOLVER_APGD ? m->solver : DDA_CONE_DEFAULT;
+    if (m->solver != SH_SOLVER_PAPER)
+        m->solver = SH_SOLVER_CONE;
     m->has_gravity = run->has_gravity;
     for (int k = 0; k < 3; k++)
         m->g[k] = run->has_gravity ? run->gravity[k] : 0.0;

@@ -36,11 +36,14 @@ static const char help[] =
 "Options:\n"
 "      --steps N           number of steps (default: the scene's)\n"
 "      --dt S              time step, s\n"
-"      --solver KIND       cone (default: isotropic Coulomb cone, projected\n"
-"                          Gauss-Seidel, velocity-level contacts) or paper\n"
-"                          (the paper's position-level gap condition, fixed\n"
-"                          tangent, projection-contraction inside the\n"
-"                          compatibility iteration)\n"
+"      --solver KIND       cone (default: isotropic Coulomb cone, velocity-\n"
+"                          level contacts, by its default method), pgs or\n"
+"                          apgd (the same law by projected Gauss-Seidel or\n"
+"                          by accelerated projected gradient descent with\n"
+"                          restarts), or paper (the paper's position-level\n"
+"                          gap condition, fixed tangent, projection-\n"
+"                          contraction inside the compatibility iteration,\n"
+"                          separation-based overlap correction, k = 0.4)\n"
 "      --output-every K    write a frame every K steps (default: scene, or\n"
 "                          every 10 steps)\n"
 "      --checkpoint FILE   write checkpoints to FILE (overwritten each time)\n"
@@ -91,8 +94,10 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
     case OPT_DT: rc = cli_parse_double(c, "--dt", arg, 1e-300, 1e30, &d->o.dt); break;
     case OPT_SOLVER:
         if (!strcmp(arg, "cone")) d->o.solver = SH_SOLVER_CONE;
+        else if (!strcmp(arg, "pgs")) d->o.solver = SH_SOLVER_PGS;
+        else if (!strcmp(arg, "apgd")) d->o.solver = SH_SOLVER_APGD;
         else if (!strcmp(arg, "paper")) d->o.solver = SH_SOLVER_PAPER;
-        else return cli_usage_error(c, "--solver: unknown solver (%s); use cone or paper", arg);
+        else return cli_usage_error(c, "--solver: unknown solver (%s); use cone, pgs, apgd or paper", arg);
         break;
     case OPT_OUT_EVERY: rc = cli_parse_long(c, "--output-every", arg, 1, 1000000000L, &d->output_every); break;
     case OPT_CK_EVERY: rc = cli_parse_long(c, "--checkpoint-every", arg, 1, 1000000000L, &d->checkpoint_every); break;
@@ -235,7 +240,7 @@ int main(int argc, char **argv)
             sh_energy e;
             sh_dda_state_energy(m, s, &e);
             fprintf(stderr, "sh-dda: step %ld/%ld  %.0f steps/s  contacts %d  overlap max %.3g m  "
-                    "energy %.6g J  solver %d it, residual %.2g m\n",
+                    "energy %.6g J  solver %d it, residual %.2g m/s\n",
                     k, nsteps, done_steps / (tn - t0), ss.n_contacts, max_ov, e.kinetic + e.potential,
                     ss.iterations, ss.residual);
             tlast = tn;

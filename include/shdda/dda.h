@@ -20,12 +20,19 @@
  * g0 = (A - B).n kept in the gap (SPEC §2.3); the end-of-step gap and the
  * tangential slip are affine in p.  Solvers:
  *   "cone"  (default): isotropic Coulomb cone |p_t| <= c + mu p_n with the
- *           exact (non-associated) Coulomb law, projected Gauss-Seidel,
- *           warm-started from the previous step's forces;
+ *           exact (non-associated) Coulomb law, by its default method PGS:
+ *   "pgs"   projected Gauss-Seidel, warm-started from the previous step's
+ *           forces;
+ *   "apgd"  the same law by accelerated projected gradient descent with
+ *           restarts on De Saxce's fixed point (slower than PGS on the
+ *           piles measured, docs/DDA.md);
  *   "paper": the paper's fixed tangent direction per contact (from the
  *           force-free relative motion), admissible set [0, inf) x [-tau,
  *           tau] (Eq. 39), projection-contraction (He & Liao 2002) inside
- *           the compatibility iteration on tau = c + mu p_n.
+ *           the compatibility iteration on tau = c + mu p_n, and the
+ *           paper's separation-based overlap correction (k = 0.4).
+ * The default mode takes the rotation increment by the midpoint rule on the
+ * angular momentum (second order; the paper mode keeps Eq. 16/18).
  * Frictionless contacts (mu = c = 0) carry only the normal row.
  *
  * Model and state: sh_dda_model is read-only during a run (shapes, masses,
@@ -48,12 +55,15 @@ extern "C" {
 
 struct sh_scene;
 
-enum { SH_SOLVER_CONE = 0, SH_SOLVER_PAPER = 1 };
+/* SH_SOLVER_CONE: the isotropic cone with the default method (see
+ * docs/DDA.md); SH_SOLVER_PGS / SH_SOLVER_APGD: the same law by projected
+ * Gauss-Seidel / by accelerated projected gradient descent with restarts. */
+enum { SH_SOLVER_CONE = 0, SH_SOLVER_PAPER = 1, SH_SOLVER_PGS = 2, SH_SOLVER_APGD = 3 };
 
 typedef struct sh_dda_opts {
     double dt;              /* s; NAN: the scene's */
     long n_steps;           /* < 0: the scene's */
-    int solver;             /* SH_SOLVER_CONE or SH_SOLVER_PAPER; < 0: scene */
+    int solver;             /* SH_SOLVER_*; < 0: the scene's */
     double gamma, beta;     /* Newmark; NAN: the scene's (default 1, 0.5) */
     double d_contact;       /* m; NAN: derived each step from the predicted
                                relative motion (speculative contacts) */
@@ -67,7 +77,8 @@ typedef struct sh_dda_opts {
     int paper_simplex;      /* 1: mass properties by the paper's simplex
                                integration on the 65 x 65 mesh */
     int correct_overlap;    /* 1: the paper's separation-based scheme
-                               (k = overlap_k) when overlap > d_overlap */
+                               (k = overlap_k) in the default mode too
+                               (always on in paper mode) */
     double overlap_k;       /* 0.4 */
     double max_move;        /* fail if a body's predicted step exceeds this
                                fraction of its inner radius (default 0.25) */
@@ -119,6 +130,26 @@ void sh_dda_ws_free(sh_dda_ws *w);
  * shows in the statistics). */
 int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
                 sh_step_stats *stats, sh_status *st);
+
+/* Solver details of the last step (diagnostics, benchmarks). */
+typedef struct sh_dda_solve_info {
+    int iterations;         /* PGS sweeps / APGD operator evaluations / PC
+                               iterations */
+    int outer;              /* APGD: friction (s) updates; paper:
+                               compatibility iterations */
+    double residual;        /* the solver's own stop measure, m/s */
+    double cone_residual;   /* natural-map residual of the exact Coulomb law
+                               at the final forces, m/s (cone law; NAN in
+                               paper mode, whose law is the fixed tangent) */
+    int proj_sweeps;        /* overlap projection sweeps (cone law) */
+    int separations;        /* paper mode: separation cycles (k = 0.4) */
+    double end_overlap;     /* largest linearised end-of-step overlap left
+                               after the correction, m */
+} sh_dda_solve_info;
+void sh_dda_last_solve(const sh_dda_ws *w, sh_dda_solve_info *info);
+
+/* Copy a state (same model): dst = src, bit for bit. */
+void sh_dda_state_copy(const sh_dda_model *m, sh_dda_state *dst, const sh_dda_state *src);
 
 /* Contacts of the last step (for output): up to max entries, returns the
  * number written. */

@@ -100,3 +100,17 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     assert_output --partial "| grains touch | ~300 |"
     [ -f out/report.md ]
 }
+
+@test "sh-dda --solver apgd and --solver pgs: the same motion of the two grains" {
+    # the two-grain problems have unique solutions; both solvers stop at a
+    # residual of 1e-10 of the grain radius per step, so over 600 steps the
+    # positions agree to ~1e-7 m; 1e-6 m is the bar (grains of radius ~1 m)
+    make_scene 600
+    "$SH_BIN/sh-dda" -q scene.h5 --solver pgs -o tp.h5
+    "$SH_BIN/sh-dda" -q scene.h5 --solver apgd -o ta.h5
+    run h5val ta.h5 "'%.3g' % np.abs(f['frames/pos'][-1] - h5py.File('tp.h5','r')['frames/pos'][-1]).max()"
+    assert_success
+    "$PYTHON" -c "import sys; sys.exit(0 if float('$output') <= 1e-6 else 1)"
+    run h5val ta.h5 "int(np.sum(f['frames/contact_count'][()]))"
+    [ "$output" -gt 0 ]
+}

@@ -138,7 +138,9 @@ static int solve(prob *p, int paper, double h, double *v_out, ccp_result *res)
                       .Iw_inv = p->Iw_inv, .h = h, .dt = 1e-3, .tol = 1e-13, .max_iter = 200000, .omega = 1.0,
                       .cache = NULL, .ncache = 0, .match_dist = 0, .wall_vel = NULL};
     ccp_ws *w = ccp_ws_alloc(NC, NB);
-    int rc = paper ? ccp_solve_paper(&pr, w, res) : ccp_solve_cone(&pr, w, res);
+    int rc = paper == 2 ? ccp_solve_apgd(&pr, w, res) : paper ? ccp_solve_paper(&pr, w, res) : ccp_solve_cone(&pr, w, res);
+    if (paper != 1)
+        res->outer = 0, res->residual = ccp_cone_residual(&pr); /* common measure */
     ccp_ws_free(w);
     if (v_out) memcpy(v_out, v, sizeof v);
     return rc;
@@ -147,6 +149,8 @@ static int solve(prob *p, int paper, double h, double *v_out, ccp_result *res)
 /* Coulomb residual on the dense problem (u = W r + q): normal
  * complementarity |min(u_n, r_n w)|, tangential: sticking needs u_t = 0,
  * sliding |r_t| = mu r_n with r_t opposite to u_t. Returns max, in u units. */
+static void make_problem_copy(prob *dst, const prob *src) { *dst = *src; }
+
 static double coulomb_residual(const prob *p, const double *W, const double *q, const double *r)
 {
     double worst = 0;
@@ -180,6 +184,7 @@ static void forces(const prob *p, double *r)
 }
 
 static const char *dump_path = NULL;
+static double dump_apgd[3 * NC];   /* APGD's solution of the dumped problem */
 
 static void test_cone_coulomb(void)
 {
@@ -200,6 +205,13 @@ static void test_cone_coulomb(void)
         double e = coulomb_residual(&p, W, q, r);
         if (e > worst) worst = e;
         nactive += res.n_active;
+        if (trial == 0) { /* the same problem by APGD, for the Siconos dump */
+            prob pa;
+            make_problem_copy(&pa, &p);
+            ccp_result ra;
+            solve(&pa, 2, 1e-3, NULL, &ra);
+            forces(&pa, dump_apgd);
+        }
         if (trial == 0 && dump_path) {
             FILE *f = fopen(dump_path, "w");
             fprintf(f, "%d\n", NC);
@@ -213,6 +225,8 @@ static void test_cone_coulomb(void)
             fprintf(f, "\n");
             for (int a = 0; a < 3 * NC; a++) fprintf(f, "%.17g ", r[a]);
             fprintf(f, "\n");
+            for (int a = 0; a < 3 * NC; a++) fprintf(f, "%.17g ", dump_apgd[a]);
+            fprintf(f, "\n");
             fclose(f);
         }
     }
@@ -221,6 +235,50 @@ static void test_cone_coulomb(void)
     CHECK(worst <= 1e-10, "Coulomb residual of the cone solution %.3g", worst);
     CHECK(nactive > 20, "too few active contacts (%d) for a meaningful test", nactive);
     fprintf(stderr, "# cone PGS: Coulomb residual %.2g over 20 problems, %d active contacts\n", worst, nactive);
+    gsl_rng_free(rng);
+}
+
+/* APGD on the same problems: the exact Coulomb law (its own natural-map
+ * residual to 1e-12 m/s, checked on the dense problem), and the same forces
+ * as PGS, whose solution is unique here (W positive definite, mu = 0.4
+ * small enough for uniqueness in practice: Siconos agrees, siconos.bats). */
+static void test_apgd_matches_pgs(void)
+{
+    gsl_rng *rng = gsl_rng_alloc(gsl_rng_mt19937);
+    gsl_rng_set(rng, 11);
+    static double W[9 * NC * NC], q[3 * NC], r1[3 * NC], r2[3 * NC];
+    double worst = 0, dmax = 0, scale = 0;
+    long it_pgs = 0, it_apgd = 0;
+    for (int trial = 0; trial < 20; trial++) {
+        for (int fr = 0; fr < 2; fr++) {
+            prob p1, p2;
+            make_problem(&p1, rng, fr ? 0.4 : 0.0);
+            make_problem_copy(&p2, &p1);
+            dense_Wq(&p1, 1e-3, W, q);
+            ccp_result a, b;
+            solve(&p1, 0, 1e-3, NULL, &a);
+            int rc = solve(&p2, 2, 1e-3, NULL, &b);
+            CHECK(rc == 0, "trial %d: APGD did not converge (%d evaluations, residual %.3g)", trial, b.iterations,
+                  b.residual);
+            it_pgs += a.iterations;
+            it_apgd += b.iterations;
+            forces(&p1, r1);
+            forces(&p2, r2);
+            double e = coulomb_residual(&p2, W, q, r2);
+            if (e > worst) worst = e;
+            for (int i = 0; i < 3 * NC; i++) {
+                dmax = fmax(dmax, fabs(r1[i] - r2[i]));
+                scale = fmax(scale, fabs(r1[i]));
+            }
+        }
+    }
+    /* APGD stops at a natural-map residual of 1e-13 m/s; on these O(1)
+     * problems (W ~ 1e-3 m/s per N) forces are then within ~1e-13/1e-3 =
+     * 1e-10 N of the solution; PGS's stop is on the sweep change at 1e-13 */
+    CHECK(worst <= 1e-10, "Coulomb residual of the APGD solution %.3g", worst);
+    CHECK(dmax <= 1e-8 * scale, "APGD vs PGS forces differ by %.3g (scale %.3g)", dmax, scale);
+    fprintf(stderr, "# APGD: Coulomb residual %.2g, max force difference to PGS %.2g (scale %.2g); "
+            "PGS %ld sweeps, APGD %ld evaluations over 40 problems\n", worst, dmax, scale, it_pgs, it_apgd);
     gsl_rng_free(rng);
 }
 
@@ -284,6 +342,7 @@ int main(int argc, char **argv)
     if (argc > 2 && !strcmp(argv[1], "--dump"))
         dump_path = argv[2];
     RUN(test_cone_coulomb);
+    RUN(test_apgd_matches_pgs);
     RUN(test_paper_matches_cone_frictionless);
     RUN(test_paper_own_vi);
     CHECK_EXIT();

@@ -156,12 +156,59 @@ static void test_free_flight_and_rotation(void)
     CHECK(eL <= 1e-12 * Ln, "angular momentum drift %.3g (|L| %.3g)", eL, Ln);
     double dE = fabs(e1.kinetic - e0.kinetic) / e0.kinetic;
     fprintf(stderr, "# free flight: pos err %.2g m, |dL|/|L| %.2g, |dE|/E %.2g over 1 s\n", ex, eL / Ln, dE);
-    /* rotational energy of an asymmetric body under the step's frozen
-     * inertia: first-order in dt; 1 % over 1 s at dt = 1 ms is a loose bar
-     * that a wrong update (e.g. omega kept fixed in the world) fails */
-    CHECK(dE <= 1e-2, "kinetic energy drift %.3g", dE);
+    /* rotational energy of an asymmetric body: the default's midpoint
+     * rotation is second order and time-symmetric, its energy error
+     * oscillates at O((|omega| dt)^2) = O(5e-6) without drift (measured
+     * 1.5e-10); the former first-order update drifted 4.3e-5 per second,
+     * which this bar rejects */
+    CHECK(dE <= 1e-6, "kinetic energy drift %.3g", dE);
     run_close(&r);
     sh_scene_free(sc);
+}
+
+/* largest |E - E0| / E0 of a torque-free spinning grain over t_end */
+static double spin_energy_error(int solver, double dt, double t_end)
+{
+    double scale;
+    sh_scene *sc = scene_new(G, 0.0, &scale);
+    double x0[3] = {0, 0, 0}, om[3] = {3.0, 20.0, 10.0};
+    add_body(sc, scale, x0, NULL, om, NULL);
+    sh_dda_opts o;
+    sh_dda_opts_default(&o);
+    o.solver = solver;
+    o.dt = dt;
+    run r;
+    if (run_open(&r, sc, &o)) { CHECK(0, "open"); sh_scene_free(sc); return NAN; }
+    sh_energy e0, e;
+    sh_dda_state_energy(r.m, r.s, &e0);
+    double worst = 0;
+    long n = lround(t_end / dt);
+    for (long k = 0; k < n; k++) {
+        if (run_steps(&r, 1, NULL)) { CHECK(0, "step"); break; }
+        sh_dda_state_energy(r.m, r.s, &e);
+        worst = fmax(worst, fabs(e.kinetic - e0.kinetic) / e0.kinetic);
+    }
+    run_close(&r);
+    sh_scene_free(sc);
+    return worst;
+}
+
+/* Order of the rotation update (issue item: energy-consistent rotation):
+ * halving dt divides the default's energy error by ~4 (second order); the
+ * paper mode keeps the paper's update (Eq. 16/18 with the start-of-step
+ * inertia), whose energy drifts at first order (ratio ~2). Spin 22 rad/s so
+ * that the errors are well above rounding over 0.25 s. */
+static void test_rotation_order(void)
+{
+    double a1 = spin_energy_error(SH_SOLVER_CONE, 2e-3, 0.25), a2 = spin_energy_error(SH_SOLVER_CONE, 1e-3, 0.25);
+    double p1 = spin_energy_error(SH_SOLVER_PAPER, 2e-3, 0.25), p2 = spin_energy_error(SH_SOLVER_PAPER, 1e-3, 0.25);
+    fprintf(stderr, "# spin 22 rad/s, 0.25 s: energy error default %.2g -> %.2g (ratio %.2f), paper %.2g -> %.2g "
+            "(ratio %.2f) for dt 2 -> 1 ms\n", a1, a2, a1 / a2, p1, p2, p1 / p2);
+    /* second order: ratio 4 (3 allows for the oscillating error's phase);
+     * first order: 2 (1.5..2.8) */
+    CHECK(a1 / a2 >= 3.0, "default rotation is not second order (ratio %.3g)", a1 / a2);
+    CHECK(p1 / p2 >= 1.5 && p1 / p2 <= 2.8, "paper rotation update changed (ratio %.3g)", p1 / p2);
+    CHECK(a2 < 0.1 * p2, "default energy error %.3g not below the paper's %.3g", a2, p2);
 }
 
 static void test_free_fall(void)
@@ -417,6 +464,7 @@ int main(void)
 {
     G = grain(6);
     RUN(test_free_flight_and_rotation);
+    RUN(test_rotation_order);
     RUN(test_free_fall);
     RUN(test_head_on_collision);
     RUN(test_rest_on_plane);
