@@ -95,7 +95,11 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
     m->nsteps = nsteps;
     m->gamma = gamma;
     m->beta = beta;
-    m->solver = o->solver >= 0 ? o->solver : (strcmp(run->solver, "paper") == 0 ? SH_SOLVER_PAPER : SH_SOLVER_CONE);
+    m->solver = o->solver >= 0 ? o->solver
+              : !strcmp(run->solver, "paper") ? SH_SOLVER_PAPER
+              : !strcmp(run->solver, "pgs")   ? SH_SOLVER_PGS
+              : !strcmp(run->solver, "apgd")  ? SH_SOLVER_APGD
+                                              : SH_SOLVER_CONE;
     if (m->solver < 0 || m->solver > SH_SOLVER_APGD) {
         free(m);
         return sh_status_set(st, SH_EINVAL, "solver %d unknown", o->solver);

@@ -345,9 +345,10 @@ static int check_run(const sh_run *r, sh_status *st)
     if (!isnan(r->d_overlap) && !(isfinite(r->d_overlap) && r->d_overlap > 0))
         return sh_status_set(st, SH_EINVAL, "run: d_overlap %g is not "
                              "positive", r->d_overlap);
-    if (strcmp(r->solver, "cone") != 0 && strcmp(r->solver, "paper") != 0)
+    if (strcmp(r->solver, "cone") != 0 && strcmp(r->solver, "paper") != 0 &&
+        strcmp(r->solver, "pgs") != 0 && strcmp(r->solver, "apgd") != 0)
         return sh_status_set(st, SH_EINVAL, "run: solver '%s' unknown (cone, "
-                             "paper)", r->solver);
+                             "pgs, apgd, paper)", r->solver);
     if (!isfinite(r->newmark_gamma) || r->newmark_gamma <= 0 ||
         !isfinite(r->newmark_beta) || r->newmark_beta <= 0)
         return sh_status_set(st, SH_EINVAL,

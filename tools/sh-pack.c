@@ -136,7 +136,7 @@ static const char help[] =
 "      --dt DT --steps N   time step (s) and number of steps\n"
 "      --gravity GX,GY,GZ  gravity, m/s^2 (default: none)\n"
 "      --output-every N, --checkpoint-every N, --d-contact D, --d-overlap D\n"
-"      --solver cone|paper, --newmark GAMMA,BETA (default 1,0.5)\n"
+"      --solver cone|pgs|apgd|paper, --newmark GAMMA,BETA (default 1,0.5)\n"
 "\n"
 "Overlap tests (docs/FORMATS.md 3.6): grain pairs whose bounding spheres\n"
 "meet are decided by inner balls, support-function separating planes and\n"
@@ -483,8 +483,9 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
                                 &o->run.d_overlap);
     case OPT_SOLVER:
         o->run.present = 1;
-        if (strcmp(arg, "cone") && strcmp(arg, "paper"))
-            return cli_usage_error(c, "--solver: cone or paper (%s)", arg);
+        if (strcmp(arg, "cone") && strcmp(arg, "paper") && strcmp(arg, "pgs") &&
+            strcmp(arg, "apgd"))
+            return cli_usage_error(c, "--solver: cone, pgs, apgd or paper (%s)", arg);
         snprintf(o->run.solver, sizeof o->run.solver, "%s", arg);
         return 0;
     case OPT_NEWMARK:

@@ -129,7 +129,9 @@ typedef struct sh_run {
     long checkpoint_every;  /* steps between checkpoints, > 0, or -1 */
     double d_contact;       /* m, contact detection distance, > 0, or NAN */
     double d_overlap;       /* m, allowed overlap, > 0, or NAN */
-    char solver[16];        /* "cone" (default) or "paper" */
+    char solver[16];        /* "cone" (default: the isotropic Coulomb cone
+                               by its default method), "pgs", "apgd" (the
+                               same law by that method) or "paper" */
     double newmark_gamma;   /* default 1 */
     double newmark_beta;    /* default 0.5 */
 } sh_run;

@@ -42,7 +42,7 @@ typedef struct sh_step_stats {
     int n_contacts;         /* active + speculative contacts this step */
     int n_active;           /* contacts carrying force */
     int iterations;         /* contact solver iterations */
-    double residual;        /* final residual (m, displacement units) */
+    double residual;        /* final solver residual (m/s, a velocity) */
     double max_overlap;     /* largest overlap measured this step, m (>= 0) */
     int narrow_iter_max;    /* largest closest-point iteration count */
 } sh_step_stats;

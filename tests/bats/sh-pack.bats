@@ -81,6 +81,23 @@ assert np.array_equal(a, b)
 ' s.h5 s2.h5
 }
 
+@test "sh-pack --solver: pgs and apgd name the cone method in the scene; sh-dda runs them" {
+    for m in pgs apgd; do
+        run "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --esd 1 --box 4,4,4 -n 3 \
+            --dt 0.001 --steps 5 --seed 1 --solver $m -o $m.h5
+        assert_success
+        run "$SH_BIN/sh-info" $m.h5
+        assert_line "solver: $m"
+        run "$SH_BIN/sh-dda" -q $m.h5 -o t$m.h5
+        assert_success
+    done
+    run --separate-stderr "$SH_BIN/sh-pack" "$BATS_FILE_TMPDIR/g.h5" --esd 1 --box 4,4,4 -n 3 \
+        --solver nsgs -o x.h5
+    assert_failure 2
+    [[ "$stderr" == *"--solver: cone, pgs, apgd or paper (nsgs)"* ]]
+    assert_only_files pgs.h5 apgd.h5 tpgs.h5 tapgd.h5
+}
+
 @test "sh-pack: refuses to overwrite without --force" {
     printf '0 0 0\n' > p.tsv
     run "$SH_BIN/sh-pack" -q "$BATS_FILE_TMPDIR/g.h5" --positions p.tsv -o s.h5
