@@ -18,13 +18,14 @@ typedef struct contact_opts {
     int tol_set;
     int max_iter;
     int global;
+    int no_basin;       /* --no-basin-check */
     int shape;          /* --shape I */
     int bench51;        /* --bench-5.1 */
     long npoints;       /* --points N (bench) */
     const char *hist;   /* --hist FILE (bench) */
 } contact_opts;
 
-enum { OPT_METHOD = CLI_OPT_TOOL, OPT_TOL, OPT_MAXIT, OPT_GLOBAL, OPT_SHAPE,
+enum { OPT_METHOD = CLI_OPT_TOOL, OPT_TOL, OPT_MAXIT, OPT_GLOBAL, OPT_NOBASIN, OPT_SHAPE,
        OPT_BENCH51, OPT_POINTS, OPT_HIST };
 
 static const char usage[] =
@@ -56,6 +57,9 @@ static const char help[] =
 "      --max-iter K    iteration cap (default 30 newton, 50 paper methods)\n"
 "      --global        certified global closest point (branch and bound,\n"
 "                      docs/CONTACT.md; slow: milliseconds per point)\n"
+"      --no-basin-check  newton: skip the basin check after the local run\n"
+"                      (2x faster; 0.5-1.5 % of queries then end in a\n"
+"                      non-global basin instead of 0.05 %)\n"
 "      --shape I       which shape of the file (default 0)\n"
 "      --bench-5.1     run the paper's Sec. 5.1 experiment\n"
 "      --points N      bench: points per sphere (default 1000)\n"
@@ -66,6 +70,7 @@ static const struct option contact_long[] = {
     {"tol", required_argument, NULL, OPT_TOL},
     {"max-iter", required_argument, NULL, OPT_MAXIT},
     {"global", no_argument, NULL, OPT_GLOBAL},
+    {"no-basin-check", no_argument, NULL, OPT_NOBASIN},
     {"shape", required_argument, NULL, OPT_SHAPE},
     {"bench-5.1", no_argument, NULL, OPT_BENCH51},
     {"points", required_argument, NULL, OPT_POINTS},
@@ -102,6 +107,9 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
     case OPT_GLOBAL:
         o->global = 1;
         return 0;
+    case OPT_NOBASIN:
+        o->no_basin = 1;
+        return 0;
     case OPT_SHAPE:
         if ((rc = cli_parse_long(c, "--shape", arg, 0, 1000000, &v)))
             return rc;
@@ -135,6 +143,8 @@ static void make_opts(const contact_opts *co, sh_proj_opts *o)
     if (co->max_iter > 0)
         o->max_iter = co->max_iter;
     o->global = co->global;
+    if (co->no_basin)
+        o->basin_check = 0;
 }
 
 /* Load shape `index` of an shdda HDF5 file; caller frees with
@@ -485,7 +495,7 @@ done0:
 
 int main(int argc, char **argv)
 {
-    contact_opts o = {SH_PROJ_NEWTON, 0, 0, 0, 0, 0, 0, 0, NULL};
+    contact_opts o = {.method = SH_PROJ_NEWTON};
     cli_tool tool = {"sh-contact", usage, help, "", contact_long, handle, &o};
     cli_common c;
     int first, rc;

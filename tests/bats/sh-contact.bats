@@ -81,6 +81,31 @@ grain() { "$SH_BIN/sh-fit" -q --from anm -N 9 "$G20001" -o g.h5 --force; }
     assert_output --partial "holds 1 shape"
 }
 
+@test "sh-contact --no-basin-check: the default's basin check is never worse, often better" {
+    grain
+    # 3000 points in the grain's box (grain 20001: radius 90-170 file units);
+    # the basin check keeps the closest of its Newton runs, so its |dist| can
+    # only be smaller; without it 0.5-1.5 % of such queries end in a
+    # non-global basin (docs/CONTACT.md), so some must differ
+    "$PYTHON" -c '
+import numpy as np
+rng = np.random.default_rng(11)
+np.savetxt("p.tsv", rng.uniform(-220, 220, (3000, 3)))'
+    "$SH_BIN/sh-contact" g.h5 p.tsv -o a.tsv
+    "$SH_BIN/sh-contact" --no-basin-check g.h5 p.tsv -o b.tsv
+    run "$PYTHON" - <<'PY'
+import numpy as np
+a = np.loadtxt("a.tsv"); b = np.loadtxt("b.tsv")
+da, db = np.abs(a[:, 3]), np.abs(b[:, 3])
+assert np.all(a[:, 8] == 1) and np.all(b[:, 8] == 1)
+assert np.all(da <= db + 1e-9 * 170), (da - db).max()
+better = int(np.sum(da < db - 1e-6))
+assert better >= 1, better
+print("ok", better)
+PY
+    assert_output --partial "ok"
+}
+
 @test "pipelines/paper-5.1-closest-points.sh runs (reduced)" {
     run "$REPO_ROOT/pipelines/paper-5.1-closest-points.sh" out 50
     assert_success
