@@ -558,3 +558,31 @@ void cli_json_number(FILE *fp, double v)
     else
         fputs("null", fp);
 }
+
+/* python/sh_mesh_helper.py: $SH_MESH_HELPER, else next to the binary in the
+ * build tree (BIN/../../python) or installed (BIN/../share/shdda/python). */
+char *cli_find_mesh_helper(void)
+{
+    const char *e = getenv("SH_MESH_HELPER");
+    if (e && *e)
+        return strdup(e);
+    char exe[PATH_MAX];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 64);
+    if (n <= 0)
+        return NULL;
+    exe[n] = 0;
+    char *sl = strrchr(exe, '/');
+    if (!sl)
+        return NULL;
+    *sl = 0;
+    static const char *rel[] = {"/../../python/sh_mesh_helper.py",
+                                "/../share/shdda/python/sh_mesh_helper.py",
+                                "/../python/sh_mesh_helper.py"};
+    for (int i = 0; i < 3; i++) {
+        char p[PATH_MAX + 64];
+        snprintf(p, sizeof p, "%s%s", exe, rel[i]);
+        if (access(p, R_OK) == 0)
+            return strdup(p);
+    }
+    return NULL;
+}

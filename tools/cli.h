@@ -129,4 +129,9 @@ void cli_json_string(FILE *fp, const char *s);
 /* JSON number (%.17g) or null if not finite. */
 void cli_json_number(FILE *fp, double v);
 
+/* python/sh_mesh_helper.py: $SH_MESH_HELPER, else next to the binary in
+ * the build tree (BIN/../../python) or installed (BIN/../share/shdda/python);
+ * malloc'ed, or NULL (the library then uses $SH_MESH_HELPER). */
+char *cli_find_mesh_helper(void);
+
 #endif

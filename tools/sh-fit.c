@@ -307,33 +307,6 @@ static int kind_of(const char *f)
     return K_AUTO;
 }
 
-/* python/sh_mesh_helper.py: $SH_MESH_HELPER, else next to the binary in the
- * build tree (BIN/../../python) or installed (BIN/../share/shdda/python). */
-static char *find_helper(void)
-{
-    const char *e = getenv("SH_MESH_HELPER");
-    if (e && *e)
-        return strdup(e);
-    char exe[PATH_MAX];
-    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 64);
-    if (n <= 0)
-        return NULL;
-    exe[n] = 0;
-    char *sl = strrchr(exe, '/');
-    if (!sl)
-        return NULL;
-    *sl = 0;
-    static const char *rel[] = {"/../../python/sh_mesh_helper.py",
-                                "/../share/shdda/python/sh_mesh_helper.py",
-                                "/../python/sh_mesh_helper.py"};
-    for (int i = 0; i < 3; i++) {
-        char p[PATH_MAX + 64];
-        snprintf(p, sizeof p, "%s%s", exe, rel[i]);
-        if (access(p, R_OK) == 0)
-            return strdup(p);
-    }
-    return NULL;
-}
 
 typedef struct outs {
     sh_shape **s;
@@ -769,7 +742,7 @@ int main(int argc, char **argv)
         goto done;
     if (o.mesh_out && (rc = cli_check_output(&c, o.mesh_out)))
         goto done;
-    helper = find_helper();
+    helper = cli_find_mesh_helper();
 
     for (int i = first; i < argc; i++) {
         const char *file = argv[i];
