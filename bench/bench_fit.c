@@ -120,12 +120,12 @@ int main(int argc, char **argv)
      * fit, diagnostics); the unit test checks four grains at 30 and 20001
      * at 60 (time under ASan) */
     printf("\n### Voxel path (radial degree 14): error against resolution, time end to end\n\n");
-    printf("| grain | voxels across | surface triangles | volume error vs true | RMS distance to MC surface / voxel | seconds |\n|---|---|---|---|---|---|\n");
+    printf("| grain | voxels across | surface triangles | volume error vs true | RMS radial error vs true / voxel | max radial error vs true / voxel | RMS distance to MC surface / voxel | seconds |\n|---|---|---|---|---|---|---|---|\n");
     for (int g = 0; g < (quick ? 1 : 9); g++) {
         sh_shape *s = load(grains[g], 14);
         if (!s) return 1;
         sh_eval_ws *ws = sh_eval_ws_alloc(s->N);
-        for (int n = 30; n <= (g ? 60 : 120); n *= 2) {
+        for (int n = 30; n <= 120; n *= 2) {
             double h = 2 * s->mass.r_max * 1.02 / n;
             int dim = n + 6;
             sh_volume *v = sh_volume_alloc(dim, dim, dim);
@@ -152,8 +152,24 @@ int main(int argc, char **argv)
             if (sh_voxel_surfaces(v, NULL, &ms, &d, &ng, &rep, &st) || sh_fit_mesh(ms[0], NULL, &f, &d[0], &st))
                 return 1;
             double t = bench_now() - t0;
-            printf("| %s | %d | %d | %+.3f %% | %.3f | %.3f |\n", strrchr(grains[g], '/') + 1, n, ms[0]->nt,
-                   100 * (f->mass.volume / s->mass.volume - 1), d[0].rms / h, t);
+            /* radial error of the fit against the true grain: 2000 Fibonacci
+             * directions of the fit's own parameterisation; the true radius
+             * in the direction of each fitted point */
+            double e2 = 0, emax = 0;
+            sh_eval_ws *wf = sh_eval_ws_alloc(f->N);
+            for (int i = 0; i < 2000; i++) {
+                sh_surf_point sp, st0;
+                sh_shape_eval(f, 0, acos(1 - (2.0 * i + 1) / 2000), fmod(i * M_PI * (3 - sqrt(5.0)), 2 * M_PI), 0, &sp, wf);
+                double rf = sqrt(sp.x[0] * sp.x[0] + sp.x[1] * sp.x[1] + sp.x[2] * sp.x[2]);
+                sh_shape_eval(s, 0, acos(sp.x[2] / rf), atan2(sp.x[1], sp.x[0]), 0, &st0, ws);
+                double rt = sqrt(st0.x[0] * st0.x[0] + st0.x[1] * st0.x[1] + st0.x[2] * st0.x[2]);
+                e2 += (rf - rt) * (rf - rt);
+                emax = fmax(emax, fabs(rf - rt));
+            }
+            sh_eval_ws_free(wf);
+            printf("| %s | %d | %d | %+.3f %% | %.3f | %.3f | %.3f | %.3f |\n", strrchr(grains[g], '/') + 1, n,
+                   ms[0]->nt, 100 * (f->mass.volume / s->mass.volume - 1), sqrt(e2 / 2000) / h, emax / h,
+                   d[0].rms / h, t);
             fflush(stdout);
             sh_mesh_free(ms[0]);
             free(ms);
