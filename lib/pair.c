@@ -159,7 +159,8 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
     ps->xv = malloc(3 * PNV * sizeof(double));
     ps->nv = malloc(3 * PNV * sizeof(double));
     ps->qf = malloc(9 * PNV * sizeof(double));
-    if (!ps->xv || !ps->nv || !ps->qf)
+    ps->tv = malloc(6 * PNV * sizeof(double));
+    if (!ps->xv || !ps->nv || !ps->qf || !ps->tv)
         goto nomem;
     double *ph = th + PNV;
     for (int v = 0; v < PNV; v++)
@@ -168,6 +169,8 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
     double rv = 0;
     for (int v = 0; v < PNV; v++) {
         memcpy(ps->xv + 3 * v, sp[v].x, 3 * sizeof(double));
+        memcpy(ps->tv + 6 * v, sp[v].xt, 3 * sizeof(double));
+        memcpy(ps->tv + 6 * v + 3, sp[v].xp, 3 * sizeof(double));
         sh_surf_normal(&sp[v], ps->nv + 3 * v);
         double E, F, Gm, L, M, Nn, *q = ps->qf + 9 * v;
         sh_surf_fundamental(&sp[v], &E, &F, &Gm, &L, &M, &Nn);
@@ -346,6 +349,7 @@ void sh_pair_shape_free(sh_pair_shape *ps)
     free(ps->xv);
     free(ps->nv);
     free(ps->qf);
+    free(ps->tv);
     free(ps->bx);
     free(ps->bid);
     free(ps);
@@ -472,6 +476,7 @@ static unsigned next_gen(sh_pair_ws *w)
 {
     if (++w->gen == 0) {
         memset(w->stamp, 0, sizeof w->stamp);
+        memset(w->sstamp, 0, sizeof w->sstamp);
         w->gen = 1;
     }
     return w->gen;
@@ -786,6 +791,7 @@ static int in_box(const double box[6], const double x[3])
 typedef struct seed {
     double val;
     int v, nb;
+    double t, p;    /* start parameters on v's body (chart 0) */
 } seed;
 
 static int seed_cmp(const void *a, const void *b)
@@ -917,6 +923,24 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
             /* distance to the osculating quadric at b: h - II(du)/2 */
             double dt = v3dot(qf, dd), dpp = v3dot(qf + 3, dd);
             w->val[v] = Q->pose.scale * (v3dot(dd, nn) - 0.5 * (qf[6] * dt * dt + qf[7] * dt * dpp + qf[8] * dpp * dpp));
+            {
+                /* gradient of the estimate in P's (theta, phi): its
+                 * gradient in space (the quadric's normal at the foot)
+                 * dotted with P's tangents mapped into Q's frame */
+                double ct = qf[6] * dt + 0.5 * qf[7] * dpp, cp = 0.5 * qf[7] * dt + qf[8] * dpp, gx[3];
+                for (int c = 0; c < 3; c++)
+                    gx[c] = nn[c] - ct * qf[c] - cp * qf[3 + c];
+                const double *tt = pps->tv + 6 * v;
+                double g0 = 0, g1 = 0;
+                for (int c = 0; c < 3; c++) {
+                    double mt = M[3 * c] * tt[0] + M[3 * c + 1] * tt[1] + M[3 * c + 2] * tt[2];
+                    double mp = M[3 * c] * tt[3] + M[3 * c + 1] * tt[4] + M[3 * c + 2] * tt[5];
+                    g0 += gx[c] * mt;
+                    g1 += gx[c] * mp;
+                }
+                w->gr[2 * v] = g0;
+                w->gr[2 * v + 1] = g1;
+            }
             w->nb[v] = bv;
             w->comp[v] = -1;
             w->stamp[v] = gen;
@@ -959,11 +983,55 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
                 sd[ns].val = w->val[v];
                 sd[ns].v = v;
                 sd[ns].nb = w->nb[v];
+                vertex_param(v, &sd[ns].t, &sd[ns].p);
+                w->sstamp[v] = gen;
                 ns++;
             }
         }
         (void)best;
         ncomp++;
+    }
+    /* Critical points between vertices: a shallow minimum next to a deeper
+     * one (or on a slope) need not be a discrete minimum of the vertex
+     * values, but the estimate's gradient field turns once around it.  A
+     * grid cell whose four corner gradients wind by +1 (a minimum or a
+     * maximum; saddles wind by -1) and which has no discrete-minimum seed at
+     * a corner seeds Newton at its centre. */
+    for (int q = 0; q < cnt && ns < maxsd; q++) {
+        int v0 = w->list[q], i = v0 / PG, j = v0 % PG;
+        if (i + 1 >= PG)
+            continue;
+        int cv[4] = {v0, (i + 1) * PG + j, (i + 1) * PG + (j + 1) % PG, i * PG + (j + 1) % PG};
+        int ok = 1, seeded = 0, lo = v0;
+        for (int c = 0; c < 4; c++) {
+            if (w->stamp[cv[c]] != gen) { ok = 0; break; }
+            if (w->sstamp[cv[c]] == gen) seeded = 1;
+            if (w->val[cv[c]] < w->val[lo]) lo = cv[c];
+        }
+        if (!ok || seeded)
+            continue;
+        int qd[4], wind = 0;
+        for (int c = 0; c < 4; c++) {
+            double gx = w->gr[2 * cv[c]], gy = w->gr[2 * cv[c] + 1];
+            qd[c] = gx >= 0 ? (gy >= 0 ? 0 : 3) : (gy >= 0 ? 1 : 2);
+        }
+        for (int c = 0; c < 4; c++) {
+            int a = cv[c], b = cv[(c + 1) & 3], d = (qd[(c + 1) & 3] - qd[c] + 4) & 3;
+            if (d == 1) wind++;
+            else if (d == 3) wind--;
+            else if (d == 2) {
+                double cr = w->gr[2 * a] * w->gr[2 * b + 1] - w->gr[2 * a + 1] * w->gr[2 * b];
+                wind += cr > 0 ? 2 : -2;
+            }
+        }
+        if (wind != 4)
+            continue;
+        sd[ns].val = w->val[lo];
+        sd[ns].v = lo;
+        sd[ns].nb = w->nb[lo];
+        sd[ns].t = (i + 1) * PDT;
+        sd[ns].p = (j + 0.5) * PDP;
+        ns++;
     }
     qsort(sd, ns, sizeof *sd, seed_cmp);
     return ns;
@@ -1006,8 +1074,156 @@ static int is_contact(const sh_pair_body *A, const sh_pair_body *B, nstate *s, d
     return S[0] < eps && S[2] < eps && sdet > -eps * sc;
 }
 
-static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
-                       double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+/* Signed distance from A's surface point at (chart ca, t, p) to B's surface
+ * (world units), the foot on B warm-started from (*cb, *tb, *pb) and
+ * updated; g = its gradient in (t, p) by the envelope theorem,
+ * n_B(foot) . dX_A/du.  Returns 0 if the projection failed. */
+static int nest_eval(const sh_pair_body *A, const sh_pair_body *B, int ca, double t, double p,
+                     int *cb, double *tb, double *pb, double *phi, double g[2], sh_pair_ws *w)
+{
+    wpt a;
+    sh_pair_eval_world(A, ca, t, p, 1, &a, w->ew);
+    sh_proj_opts po;
+    sh_proj_opts_default(&po);
+    po.basin_check = 0;
+    po.sign_check = 0;
+    po.tol = 1e-13;
+    double xb[3];
+    world_to_body(B, a.x, xb);
+    sh_proj_result r;
+    if (sh_project_point_from(B->shape, xb, *cb, *tb, *pb, &po, &r, w->pw) != SH_OK || !isfinite(r.dist))
+        return 0;
+    *cb = r.chart;
+    *tb = r.theta;
+    *pb = r.phi;
+    *phi = B->pose.scale * r.dist;
+    double nw[3];
+    matvec(B->R, r.normal, nw);
+    g[0] = v3dot(nw, a.xt);
+    g[1] = v3dot(nw, a.xp);
+    return 1;
+}
+
+/* Deepest point of A inside B (or closest point of A to B) as a local
+ * minimum of phi(u_A) = signed distance of X_A(u_A) to B: a trust-region
+ * Newton on A's two parameters with the analytic gradient and a central-
+ * difference Hessian of it, each evaluation a warm-started point projection
+ * onto B.  Slower than the common-normal Newton (five projections per
+ * iteration) but it cannot stall at a non-root of a merit function: phi
+ * itself decreases.  Used when the common-normal Newton fails from a
+ * penetrating seed.  Returns 1 with s at the solution (evaluated, order 1). */
+static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, int max_iter,
+                      double gtol, int *iters, sh_pair_ws *w)
+{
+    int ca = s->ca, cb = s->cb;
+    double t = s->u[0], p = s->u[1], tb = s->u[2], pb = s->u[3], f, g[2];
+    sh_pair_param_norm(&ca, &t, &p);
+    sh_pair_param_norm(&cb, &tb, &pb);
+    if (!nest_eval(A, B, ca, t, p, &cb, &tb, &pb, &f, g, w))
+        return 0;
+    double delta = 0.05, h = 1e-6, ftol = fmax(A->radius, B->radius);
+    int conv = 0, it;
+    for (it = 1; it <= max_iter; it++) {
+        /* gradient in length units: |g| relative to the tangent lengths */
+        wpt a;
+        sh_pair_eval_world(A, ca, t, p, 1, &a, w->ew);
+        double E = v3dot(a.xt, a.xt), F = v3dot(a.xt, a.xp), G = v3dot(a.xp, a.xp);
+        double det = E * G - F * F;
+        if (!(det > 0))
+            break;
+        double gn = sqrt(fmax(0.0, (G * g[0] * g[0] - 2 * F * g[0] * g[1] + E * g[1] * g[1]) / det));
+        if (gn <= gtol) {
+            conv = 1;
+            break;
+        }
+        double H[4], gp[2], gm[2], fd;
+        int c2 = cb;
+        double t2 = tb, p2 = pb;
+        if (!nest_eval(A, B, ca, t + h, p, &c2, &t2, &p2, &fd, gp, w)) break;
+        c2 = cb; t2 = tb; p2 = pb;
+        if (!nest_eval(A, B, ca, t - h, p, &c2, &t2, &p2, &fd, gm, w)) break;
+        H[0] = (gp[0] - gm[0]) / (2 * h);
+        H[1] = (gp[1] - gm[1]) / (2 * h);
+        c2 = cb; t2 = tb; p2 = pb;
+        if (!nest_eval(A, B, ca, t, p + h, &c2, &t2, &p2, &fd, gp, w)) break;
+        c2 = cb; t2 = tb; p2 = pb;
+        if (!nest_eval(A, B, ca, t, p - h, &c2, &t2, &p2, &fd, gm, w)) break;
+        H[2] = (gp[0] - gm[0]) / (2 * h);
+        H[3] = (gp[1] - gm[1]) / (2 * h);
+        double Hs[4] = {H[0], 0.5 * (H[1] + H[2]), 0.5 * (H[1] + H[2]), H[3]}, d[2];
+        /* Levenberg shift until positive definite (Cholesky) */
+        double lam = 0;
+        while (!sh_pair_chol_solve(2, Hs, lam, g, d)) {
+            lam = lam ? 10 * lam : 1e-6 * (fabs(Hs[0]) + fabs(Hs[3]) + 1e-300);
+            if (lam > 1e30) break;
+        }
+        if (lam > 1e30) break;
+        double sn = fmax(fabs(d[0]), fabs(d[1]));
+        if (!isfinite(sn)) break;
+        int accepted = 0;
+        for (int ls = 0; ls < 20; ls++) {
+            double sc = sn > delta ? delta / sn : 1.0;
+            int ca3 = ca, cb3 = cb;
+            double t3 = t + sc * d[0], p3 = p + sc * d[1], tb3 = tb, pb3 = pb, f3, g3[2];
+            /* the trial point in A's other chart when near a pole */
+            sh_pair_param_norm(&ca3, &t3, &p3);
+            /* accept a decrease, or no increase beyond the rounding of phi */
+            if (nest_eval(A, B, ca3, t3, p3, &cb3, &tb3, &pb3, &f3, g3, w) && f3 <= f + 1e-14 * ftol) {
+                double step = sc * sn;
+                ca = ca3; t = t3; p = p3; cb = cb3; tb = tb3; pb = pb3; f = f3;
+                g[0] = g3[0]; g[1] = g3[1];
+                if (sc == 1.0) delta = fmin(0.5, fmax(delta, 4 * step));
+                accepted = 1;
+                if (step < 1e-14) conv = 1;
+                break;
+            }
+            delta = 0.25 * fmin(delta, sn);
+            if (delta < 1e-15) break;
+        }
+        if (!accepted || conv)
+            break;
+    }
+    *iters = it > max_iter ? max_iter : it;
+    if (!conv)
+        return 0;
+    s->ca = ca; s->cb = cb;
+    s->u[0] = t; s->u[1] = p; s->u[2] = tb; s->u[3] = pb;
+    sh_pair_eval_world(A, ca, t, p, 1, &s->A, w->ew);
+    sh_pair_eval_world(B, cb, tb, pb, 1, &s->B, w->ew);
+    return 1;
+}
+
+/* Fallback for a seed the common-normal and distance Newtons both failed
+ * on: minimise the signed distance phi itself (nested_min), then polish by
+ * the common-normal Newton.  Returns 1 with a converged contact in c. */
+static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const nstate *s0, int it,
+                           const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    nstate s3 = *s0;
+    int it3 = 0, conv;
+    double size = fmax(A->radius, B->radius);
+    if (!nested_min(A, B, &s3, 60, 1e-11 * size, &it3, w))
+        return 0;
+    nstate s4 = s3;
+    int it4 = newton5(A, B, &s4, o, &conv, w->ew);
+    fill_contact(&s4, it + it3 + it4, conv, c);
+    if (c->converged && is_contact(A, B, &s4, c->gap, w->ew))
+        return 1;
+    fill_contact(&s3, it + it3, 1, c);
+    if (c->converged && is_contact(A, B, &s3, c->gap, w->ew))
+        return 1;
+    c->converged = 0;
+    return 0;
+}
+
+/* Newton from a seed: the signed common-normal system near contact or
+ * penetration (val, the vertex estimate of the gap, below tnear), the
+ * distance minimisation when clearly separated, each falling back on the
+ * other; when both fail near contact (the common-normal Newton can stall at
+ * a non-root minimum of its merit, and a poor vertex estimate can call a
+ * penetration a gap), the nested minimisation of the signed distance. */
+static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     nstate s = *s0;
     int conv, it = 0;
@@ -1017,7 +1233,8 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
         if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
             return;
         if (val < 0) {
-            c->converged = 0;
+            if (!nested_fallback(A, B, s0, it, o, c, w))
+                c->converged = 0;
             return;
         }
         s = *s0;
@@ -1034,7 +1251,42 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
             return;
         }
     }
-    if (c->converged && !is_contact(A, B, &s, c->gap, w->ew))
+    if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
+        return;
+    c->converged = 0;
+    if (val < tnear || c->gap < tnear)
+        nested_fallback(A, B, s0, it + it2, o, c, w);
+}
+
+static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                       double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    solve_seed1(A, B, s0, val, tnear, o, c, w);
+    /* A contact must be a local minimum over A of the signed distance phi
+     * to B, so grad phi = 0 there.  Near touching, the common-normal
+     * system also has degenerate roots where the surfaces cross (gap ~ 0,
+     * facing but not opposite normals); one projection of A's point onto B
+     * tells them apart, and the nested minimisation then finds the
+     * penetration next to it. */
+    if (!c->converged || !(fabs(c->gap) < tnear))
+        return;
+    double size = fmax(A->radius, B->radius), f, g[2];
+    int cb = c->chart_b;
+    double tb = c->tb, pb = c->pb;
+    if (!nest_eval(A, B, c->chart_a, c->ta, c->pa, &cb, &tb, &pb, &f, g, w))
+        return;
+    wpt a;
+    sh_pair_eval_world(A, c->chart_a, c->ta, c->pa, 1, &a, w->ew);
+    double E = v3dot(a.xt, a.xt), F = v3dot(a.xt, a.xp), G = v3dot(a.xp, a.xp), det = E * G - F * F;
+    double gn = det > 0 ? sqrt(fmax(0.0, (G * g[0] * g[0] - 2 * F * g[0] * g[1] + E * g[1] * g[1]) / det)) : 0;
+    if (gn <= 1e-8 * size)
+        return;
+    nstate s1;
+    memset(&s1, 0, sizeof s1);
+    s1.ca = c->chart_a;
+    s1.cb = c->chart_b;
+    s1.u[0] = c->ta; s1.u[1] = c->pa; s1.u[2] = c->tb; s1.u[3] = c->pb;
+    if (!nested_fallback(A, B, &s1, c->iter, o, c, w))
         c->converged = 0;
 }
 
@@ -1072,9 +1324,15 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
         for (int k = 0; k < ns && nres < MAXRES; k++) {
             nstate s;
             s.ca = s.cb = 0;
-            int va = side ? sd[k].nb : sd[k].v, vb = side ? sd[k].v : sd[k].nb;
-            vertex_param(va, &s.u[0], &s.u[1]);
-            vertex_param(vb, &s.u[2], &s.u[3]);
+            if (side) {
+                vertex_param(sd[k].nb, &s.u[0], &s.u[1]);
+                s.u[2] = sd[k].t;
+                s.u[3] = sd[k].p;
+            } else {
+                s.u[0] = sd[k].t;
+                s.u[1] = sd[k].p;
+                vertex_param(sd[k].nb, &s.u[2], &s.u[3]);
+            }
             sh_pair_contact c;
             solve_seed(A, B, &s, sd[k].val, tnear, o, &c, w);
             int dup = 0;

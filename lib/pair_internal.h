@@ -32,8 +32,9 @@ struct sh_pair_shape {
     double cover_c;         /* covering radius of the coarse subset */
     double *xv;             /* 3 * PNV body-frame vertices, index i*PG + j */
     double *nv;             /* 3 * PNV outward unit normals */
-    double *qf;             /* 7 * PNV: dual tangent basis (2 x 3: the rows
+    double *qf;             /* 9 * PNV: dual tangent basis (2 x 3: the rows
                                of (J^T J)^-1 J^T) and L, 2M, N */
+    double *tv;             /* 6 * PNV: tangents x_theta, x_phi (chart 0) */
     /* vertex blocks (body frame): centre xyz + radius, vertex ranges into
      * the block-ordered arrays bx, by, bz (positions) and bid (vertex ids) */
     double bsph[4 * NBLK];
@@ -52,6 +53,8 @@ struct sh_pair_ws {
     unsigned gen;
     unsigned stamp[PNV];
     double val[PNV];        /* signed vertex distance estimate */
+    double gr[2 * PNV];     /* its gradient in (theta, phi) (direction only) */
+    unsigned sstamp[PNV];   /* == gen: vertex is a discrete-minimum seed */
     int nb[PNV];            /* nearest vertex of the other body */
     int comp[PNV];
     int list[PNV], stack[PNV];
