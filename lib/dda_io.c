@@ -7,6 +7,7 @@
 #include <unistd.h>
 #include <hdf5.h>
 #include "dda_internal.h"
+#include "h5util.h"
 
 static int put(hid_t f, const char *name, hid_t type, int rank, const hsize_t *dims, const void *data)
 {
@@ -92,12 +93,9 @@ int sh_dda_checkpoint_write(const char *path, const sh_dda_model *m,
     hid_t a = H5Acreate2(f, "format", ty, sp, H5P_DEFAULT, H5P_DEFAULT);
     if (a < 0 || H5Awrite(a, ty, fmt) < 0) rc = -1;
     if (a >= 0) H5Aclose(a);
-    int ver = 1;
-    a = H5Acreate2(f, "format_version", H5T_NATIVE_INT, sp, H5P_DEFAULT, H5P_DEFAULT);
-    if (a < 0 || H5Awrite(a, H5T_NATIVE_INT, &ver) < 0) rc = -1;
-    if (a >= 0) H5Aclose(a);
     H5Tclose(ty);
     H5Sclose(sp);
+    if (h5u_write_int_attr(f, "format_version", 1) < 0) rc = -1;
     if (H5Fclose(f) < 0) rc = -1;
     if (rc || rename(tmp, path)) {
         remove(tmp);

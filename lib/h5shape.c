@@ -39,24 +39,6 @@ static const char MASS_DESC[] =
 
 /* ---- small helpers -------------------------------------------------------*/
 
-
-
-
-
-static int write_int_attr(hid_t obj, const char *name, int val)
-{
-    hid_t sp = -1, a = -1;
-    int ok = 0;
-    if ((sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, H5T_STD_I32LE, sp, H5P_DEFAULT,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
-        ok = 1;
-    h5u_close_id(&a, H5Aclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
 /* float64 dataset; rank 0 (scalar), 1 or 2. */
 static int write_dset(hid_t loc, const char *name, int rank,
                       const hsize_t *dims, const double *data)
@@ -74,46 +56,6 @@ static int write_dset(hid_t loc, const char *name, int rank,
     h5u_close_id(&pl, H5Pclose);
     h5u_close_id(&sp, H5Sclose);
     return ok ? 0 : -1;
-}
-
-
-/* Integer attribute (any integer type, scalar or one element): 1 read,
- * 0 absent, -1 error. */
-static int read_int_attr(hid_t obj, const char *name, long long *v, char *why,
-                         size_t whylen)
-{
-    htri_t ex = H5Aexists(obj, name);
-    if (ex < 0) {
-        snprintf(why, whylen, "cannot query attribute '%s'", name);
-        return -1;
-    }
-    if (ex == 0)
-        return 0;
-    hid_t a = -1, t = -1, sp = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0) {
-        snprintf(why, whylen, "cannot open attribute '%s'", name);
-        goto done;
-    }
-    if (H5Tget_class(t) != H5T_INTEGER) {
-        snprintf(why, whylen, "attribute '%s' is not an integer", name);
-        goto done;
-    }
-    if (H5Sget_simple_extent_npoints(sp) != 1) {
-        snprintf(why, whylen, "attribute '%s' is not a single integer", name);
-        goto done;
-    }
-    if (H5Aread(a, H5T_NATIVE_LLONG, v) < 0) {
-        snprintf(why, whylen, "cannot read attribute '%s'", name);
-        goto done;
-    }
-    rc = 1;
-done:
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
 }
 
 /* Is there an HDF5 signature at 0, 512, 1024, ... ? (to tell "not HDF5"
@@ -160,10 +102,11 @@ static int open_file(const char *path, hid_t *fid, sh_status *st)
 static int read_format(hid_t fid, const char *path, char *fmt, size_t len,
                        sh_status *st)
 {
-    char why[200] = "", *s = NULL;
-    int r = h5u_read_str_attr(fid, "format", &s, why, sizeof why);
+    char *s = NULL;
+    sh_status ae;
+    int r = h5u_read_str_attr(fid, "format", &s, &ae);
     if (r < 0)
-        return sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);
+        return sh_status_set(st, SH_EFORMAT, "%s: %s", path, ae.msg);
     if (r == 0)
         return sh_status_set(st, SH_EFORMAT,
                              "%s: no root 'format' attribute: not an shdda file",
@@ -241,7 +184,7 @@ static int write_one_shape(hid_t gshapes, int i, const sh_shape *s)
     hid_t g = h5u_make_group(gshapes, nm), gm = -1;
     int ok = 0;
     hsize_t dims[2] = {3, (hsize_t)s->nc};
-    if (g >= 0 && write_int_attr(g, "degree", s->N) >= 0 &&
+    if (g >= 0 && h5u_write_int_attr(g, "degree", s->N) >= 0 &&
         h5u_write_str_attr(g, "name", s->name) >= 0 &&
         h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
         h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
@@ -345,7 +288,7 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
     snprintf(creator, sizeof creator, "shdda %s", sh_version());
     const char *stage = "root attributes";
     if (h5u_write_str_attr(fid, "format", FORMAT_SHAPE) < 0 ||
-        write_int_attr(fid, "format_version", FORMAT_VERSION) < 0 ||
+        h5u_write_int_attr(fid, "format_version", FORMAT_VERSION) < 0 ||
         h5u_write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
         h5u_write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
         h5u_write_str_attr(fid, "coef_chart2", CHART2_DESC) < 0 ||
@@ -406,6 +349,7 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
                           const char *root_unit, sh_shape **out, sh_status *st)
 {
     char nm[32], why[200] = "";
+    sh_status ae;
     snprintf(nm, sizeof nm, "%d", i);
     *out = NULL;
     htri_t ex = H5Lexists(gsh, nm, H5P_DEFAULT);
@@ -424,10 +368,10 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
         goto done;
     }
     long long deg;
-    int r = read_int_attr(g, "degree", &deg, why, sizeof why);
+    int r = h5u_read_int_attr(g, "degree", &deg, &ae);
     if (r <= 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm,
-                           r < 0 ? why : "no 'degree' attribute");
+                           r < 0 ? ae.msg : "no 'degree' attribute");
         goto done;
     }
     if (deg < 0 || deg > SH_NMAX) {
@@ -494,26 +438,29 @@ static int read_one_shape(hid_t gsh, int i, const char *path,
                                "xyz"[k / nc], n, kk - n * n - n);
             goto done;
         }
-    r = h5u_read_str_attr(g, "name", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "name", &str, &ae);
     if (r < 0) {
-        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
+        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm,
+                           ae.msg);
         goto done;
     }
     snprintf(s->name, sizeof s->name, "%s", r ? str : nm);
     free(str);
     str = NULL;
-    r = h5u_read_str_attr(g, "length_unit", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "length_unit", &str, &ae);
     if (r < 0) {
-        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
+        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm,
+                           ae.msg);
         goto done;
     }
     snprintf(s->length_unit, sizeof s->length_unit, "%s",
              r ? str : root_unit ? root_unit : "unknown");
     free(str);
     str = NULL;
-    r = h5u_read_str_attr(g, "source", &str, why, sizeof why);
+    r = h5u_read_str_attr(g, "source", &str, &ae);
     if (r < 0) {
-        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm, why);
+        rc = sh_status_set(st, SH_EFORMAT, "%s: /shapes/%s: %s", path, nm,
+                           ae.msg);
         goto done;
     }
     if (r && str[0]) {
@@ -557,7 +504,8 @@ int sh_h5_read_shapes(const char *path, sh_shape ***shapes, int *n,
         return rc;
     sh_shape **arr = NULL;
     int cnt = 0;
-    char fmt[64], why[200] = "", *unit = NULL;
+    char fmt[64], *unit = NULL;
+    sh_status ae;
     if ((rc = read_format(fid, path, fmt, sizeof fmt, st)) != SH_OK)
         goto done;
     if (strcmp(fmt, FORMAT_SHAPE) != 0) {
@@ -567,10 +515,10 @@ int sh_h5_read_shapes(const char *path, sh_shape ***shapes, int *n,
         goto done;
     }
     long long ver;
-    int r = read_int_attr(fid, "format_version", &ver, why, sizeof why);
+    int r = h5u_read_int_attr(fid, "format_version", &ver, &ae);
     if (r <= 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: %s", path,
-                           r < 0 ? why : "no 'format_version' attribute");
+                           r < 0 ? ae.msg : "no 'format_version' attribute");
         goto done;
     }
     if (ver != FORMAT_VERSION) {
@@ -581,8 +529,8 @@ int sh_h5_read_shapes(const char *path, sh_shape ***shapes, int *n,
                            path, ver, FORMAT_VERSION);
         goto done;
     }
-    if (h5u_read_str_attr(fid, "length_unit", &unit, why, sizeof why) < 0) {
-        rc = sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);
+    if (h5u_read_str_attr(fid, "length_unit", &unit, &ae) < 0) {
+        rc = sh_status_set(st, SH_EFORMAT, "%s: %s", path, ae.msg);
         goto done;
     }
     H5G_info_t info;
@@ -679,11 +627,12 @@ int sh_h5_read_history(const char *path, char **history, sh_status *st)
     int rc = open_file(path, &fid, st);
     if (rc != SH_OK)
         return rc;
-    char why[200] = "", *h = NULL;
-    int r = h5u_read_str_attr(fid, "history", &h, why, sizeof why);
+    char *h = NULL;
+    sh_status ae;
+    int r = h5u_read_str_attr(fid, "history", &h, &ae);
     H5Fclose(fid);
     if (r < 0)
-        return sh_status_set(st, SH_EFORMAT, "%s: %s", path, why);
+        return sh_status_set(st, SH_EFORMAT, "%s: %s", path, ae.msg);
     if (r == 0 && !(h = strdup("")))
         return sh_status_set(st, SH_ENOMEM, "out of memory");
     *history = h;

@@ -1,5 +1,5 @@
-/* Small HDF5 helpers shared by lib/h5shape.c, lib/scene.c and lib/traj.c
- * (see lib/h5util.h). */
+/* Small HDF5 helpers shared by lib/h5shape.c, lib/scene.c, lib/traj.c and
+ * lib/dda_io.c (contract in lib/h5util.h). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -38,6 +38,8 @@ hid_t h5u_make_group(hid_t loc, const char *name)
     return g;
 }
 
+/* ---- attribute writers ----------------------------------------------------*/
+
 int h5u_write_str_attr(hid_t obj, const char *name, const char *val)
 {
     hid_t t = -1, sp = -1, a = -1;
@@ -57,33 +59,85 @@ int h5u_write_str_attr(hid_t obj, const char *name, const char *val)
     return ok ? 0 : -1;
 }
 
-/* Read a string attribute (fixed or variable length, scalar or one
- * element) into a malloc'ed string.  Returns 1 if read, 0 if absent, -1 on
- * error (why[] filled). */
-int h5u_read_str_attr(hid_t obj, const char *name, char **out, char *why,
-                      size_t whylen)
+/* n values of memory type mtype as file type ftype: scalar if n == 0, else
+ * 1-D of n. */
+static int write_num_attr(hid_t obj, const char *name, hid_t ftype,
+                          hid_t mtype, int n, const void *v)
 {
-    *out = NULL;
+    hid_t sp = -1, a = -1;
+    int ok = 0;
+    hsize_t dim = (hsize_t)n;
+    sp = n == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(1, &dim, NULL);
+    if (sp >= 0 &&
+        (a = H5Acreate2(obj, name, ftype, sp, H5P_DEFAULT, H5P_DEFAULT)) >= 0 &&
+        H5Awrite(a, mtype, v) >= 0)
+        ok = 1;
+    h5u_close_id(&a, H5Aclose);
+    h5u_close_id(&sp, H5Sclose);
+    return ok ? 0 : -1;
+}
+
+int h5u_write_int_attr(hid_t obj, const char *name, int val)
+{
+    return write_num_attr(obj, name, H5T_STD_I32LE, H5T_NATIVE_INT, 0, &val);
+}
+
+int h5u_write_int64_attr(hid_t obj, const char *name, long long val)
+{
+    return write_num_attr(obj, name, H5T_STD_I64LE, H5T_NATIVE_LLONG, 0, &val);
+}
+
+int h5u_write_dbl_attr(hid_t obj, const char *name, int n, const double *v)
+{
+    return write_num_attr(obj, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, n, v);
+}
+
+/* ---- attribute readers ----------------------------------------------------*/
+
+static void attr_close(hid_t *a, hid_t *t, hid_t *sp)
+{
+    h5u_close_id(sp, H5Sclose);
+    h5u_close_id(t, H5Tclose);
+    h5u_close_id(a, H5Aclose);
+}
+
+/* Open attribute `name` of obj with its type and dataspace: 1 open (close
+ * with attr_close), 0 absent, -1 error (st set; nothing left open). */
+static int attr_open(hid_t obj, const char *name, hid_t *a, hid_t *t,
+                     hid_t *sp, sh_status *st)
+{
+    *a = *t = *sp = -1;
     htri_t ex = H5Aexists(obj, name);
     if (ex < 0) {
-        snprintf(why, whylen, "cannot query attribute '%s'", name);
+        sh_status_set(st, SH_EFORMAT, "cannot query attribute '%s'", name);
         return -1;
     }
     if (ex == 0)
         return 0;
-    hid_t a = -1, t = -1, sp = -1, mt = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0) {
-        snprintf(why, whylen, "cannot open attribute '%s'", name);
-        goto done;
+    if ((*a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
+        (*t = H5Aget_type(*a)) < 0 || (*sp = H5Aget_space(*a)) < 0) {
+        sh_status_set(st, SH_EFORMAT, "cannot open attribute '%s'", name);
+        attr_close(a, t, sp);
+        return -1;
     }
+    return 1;
+}
+
+int h5u_read_str_attr(hid_t obj, const char *name, char **out, sh_status *st)
+{
+    *out = NULL;
+    hid_t a, t, sp, mt = -1;
+    int rc = attr_open(obj, name, &a, &t, &sp, st);
+    if (rc <= 0)
+        return rc;
+    rc = -1;
     if (H5Tget_class(t) != H5T_STRING) {
-        snprintf(why, whylen, "attribute '%s' is not a string", name);
+        sh_status_set(st, SH_EFORMAT, "attribute '%s' is not a string", name);
         goto done;
     }
     if (H5Sget_simple_extent_npoints(sp) != 1) {
-        snprintf(why, whylen, "attribute '%s' is not a single string", name);
+        sh_status_set(st, SH_EFORMAT, "attribute '%s' is not a single string",
+                      name);
         goto done;
     }
     htri_t var = H5Tis_variable_str(t);
@@ -92,7 +146,7 @@ int h5u_read_str_attr(hid_t obj, const char *name, char **out, char *why,
         if ((mt = H5Tcopy(H5T_C_S1)) < 0 || H5Tset_size(mt, H5T_VARIABLE) < 0 ||
             H5Tset_cset(mt, H5Tget_cset(t)) < 0 ||
             H5Aread(a, mt, &p) < 0) {
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
+            sh_status_set(st, SH_EFORMAT, "cannot read attribute '%s'", name);
             goto done;
         }
         *out = strdup(p ? p : "");
@@ -103,23 +157,65 @@ int h5u_read_str_attr(hid_t obj, const char *name, char **out, char *why,
         char *buf = calloc(sz + 1, 1);
         if (!buf || (mt = H5Tcopy(t)) < 0 || H5Aread(a, mt, buf) < 0) {
             free(buf);
-            snprintf(why, whylen, "cannot read attribute '%s'", name);
+            sh_status_set(st, SH_EFORMAT, "cannot read attribute '%s'", name);
             goto done;
         }
         *out = buf;
     } else {
-        snprintf(why, whylen, "cannot read attribute '%s'", name);
+        sh_status_set(st, SH_EFORMAT, "cannot read attribute '%s'", name);
         goto done;
     }
     if (!*out) {
-        snprintf(why, whylen, "out of memory");
+        sh_status_set(st, SH_ENOMEM, "out of memory");
         goto done;
     }
     rc = 1;
 done:
     h5u_close_id(&mt, H5Tclose);
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
+    attr_close(&a, &t, &sp);
     return rc;
+}
+
+/* count values of an integer (or, unless want_int, float) attribute as
+ * memory type mtype into v.  single: the count message is "is not a single
+ * integer" (count 1) rather than "has N values, expected count". */
+static int read_num_attr(hid_t obj, const char *name, hid_t mtype, int count,
+                         int want_int, int single, void *v, sh_status *st)
+{
+    hid_t a, t, sp;
+    int rc = attr_open(obj, name, &a, &t, &sp, st);
+    if (rc <= 0)
+        return rc;
+    rc = -1;
+    H5T_class_t cl = H5Tget_class(t);
+    hssize_t np = H5Sget_simple_extent_npoints(sp);
+    if (cl != H5T_INTEGER && (want_int || cl != H5T_FLOAT))
+        sh_status_set(st, SH_EFORMAT, "attribute '%s' is not %s", name,
+                      want_int ? "an integer" : "a number");
+    else if (np != count && single)
+        sh_status_set(st, SH_EFORMAT, "attribute '%s' is not a single integer",
+                      name);
+    else if (np != count)
+        sh_status_set(st, SH_EFORMAT,
+                      "attribute '%s' has %lld values, expected %d", name,
+                      (long long)np, count);
+    else if (H5Aread(a, mtype, v) < 0)
+        sh_status_set(st, SH_EFORMAT, "cannot read attribute '%s'", name);
+    else
+        rc = 1;
+    attr_close(&a, &t, &sp);
+    return rc;
+}
+
+int h5u_read_int_attr(hid_t obj, const char *name, long long *v,
+                      sh_status *st)
+{
+    return read_num_attr(obj, name, H5T_NATIVE_LLONG, 1, 1, 1, v, st);
+}
+
+int h5u_read_num_attr(hid_t obj, const char *name, int count, double *v,
+                      int want_int, sh_status *st)
+{
+    return read_num_attr(obj, name, H5T_NATIVE_DOUBLE, count, want_int, 0, v,
+                         st);
 }

@@ -941,55 +941,6 @@ void sh_scene_bbox(const sh_scene *sc, int walls, double bb[6])
 
 /* ---- HDF5 helpers (same conventions as lib/h5shape.c) ---------------------*/
 
-
-
-
-
-static int write_int_attr(hid_t obj, const char *name, long long val)
-{
-    hid_t sp = -1, a = -1;
-    int ok = 0;
-    if ((sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, H5T_STD_I64LE, sp, H5P_DEFAULT,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, H5T_NATIVE_LLONG, &val) >= 0)
-        ok = 1;
-    h5u_close_id(&a, H5Aclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
-static int write_int32_attr(hid_t obj, const char *name, int val)
-{
-    hid_t sp = -1, a = -1;
-    int ok = 0;
-    if ((sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, H5T_STD_I32LE, sp, H5P_DEFAULT,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
-        ok = 1;
-    h5u_close_id(&a, H5Aclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
-/* float64 attribute, scalar (n == 0) or 1-D of n */
-static int write_dbl_attr(hid_t obj, const char *name, int n, const double *v)
-{
-    hid_t sp = -1, a = -1;
-    int ok = 0;
-    hsize_t dim = (hsize_t)n;
-    sp = n == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(1, &dim, NULL);
-    if (sp >= 0 &&
-        (a = H5Acreate2(obj, name, H5T_IEEE_F64LE, sp, H5P_DEFAULT,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, H5T_NATIVE_DOUBLE, v) >= 0)
-        ok = 1;
-    h5u_close_id(&a, H5Aclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
 static int write_dset_t(hid_t loc, const char *name, int rank,
                         const hsize_t *dims, hid_t ftype, hid_t mtype,
                         const void *data)
@@ -1035,48 +986,6 @@ static int write_sdset(hid_t loc, const char *name, int n,
         ok = write_dset_t(loc, name, 1, &dim, t, t, s);
     h5u_close_id(&t, H5Tclose);
     return ok;
-}
-
-/* numeric attribute of `count` values (1 = scalar or one element), any
- * integer or float type, into doubles: 1 read, 0 absent, -1 error */
-static int read_num_attr(hid_t obj, const char *name, int count, double *v,
-                         int want_int, char *why, size_t whylen)
-{
-    htri_t ex = H5Aexists(obj, name);
-    if (ex < 0) {
-        snprintf(why, whylen, "cannot query attribute '%s'", name);
-        return -1;
-    }
-    if (ex == 0)
-        return 0;
-    hid_t a = -1, t = -1, sp = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0) {
-        snprintf(why, whylen, "cannot open attribute '%s'", name);
-        goto done;
-    }
-    H5T_class_t cl = H5Tget_class(t);
-    if (cl != H5T_INTEGER && (want_int || cl != H5T_FLOAT)) {
-        snprintf(why, whylen, "attribute '%s' is not %s", name,
-                 want_int ? "an integer" : "a number");
-        goto done;
-    }
-    if (H5Sget_simple_extent_npoints(sp) != count) {
-        snprintf(why, whylen, "attribute '%s' has %lld values, expected %d",
-                 name, (long long)H5Sget_simple_extent_npoints(sp), count);
-        goto done;
-    }
-    if (H5Aread(a, H5T_NATIVE_DOUBLE, v) < 0) {
-        snprintf(why, whylen, "cannot read attribute '%s'", name);
-        goto done;
-    }
-    rc = 1;
-done:
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
 }
 
 static int has_hdf5_signature(const char *path)
@@ -1157,7 +1066,7 @@ static int write_shape_group(hid_t gsh, int i, const sh_shape *s)
     int ok = 0;
     hsize_t dims[2] = {3, (hsize_t)s->nc}, d3 = 3, d33[2] = {3, 3}, d6 = 6;
     const sh_mass *m = &s->mass;
-    if (g >= 0 && write_int32_attr(g, "degree", s->N) >= 0 &&
+    if (g >= 0 && h5u_write_int_attr(g, "degree", s->N) >= 0 &&
         h5u_write_str_attr(g, "name", s->name) >= 0 &&
         h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
         h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
@@ -1383,13 +1292,13 @@ static int write_contents(hid_t fid, const sh_scene *sc)
             goto done;
         if (r->kind == SH_REGION_BOX) {
             if (h5u_write_str_attr(g, "kind", "box") < 0 ||
-                write_dbl_attr(g, "lo", 3, r->lo) < 0 ||
-                write_dbl_attr(g, "hi", 3, r->hi) < 0)
+                h5u_write_dbl_attr(g, "lo", 3, r->lo) < 0 ||
+                h5u_write_dbl_attr(g, "hi", 3, r->hi) < 0)
                 goto done;
         } else if (h5u_write_str_attr(g, "kind", "cylinder") < 0 ||
-                   write_dbl_attr(g, "centre", 3, r->centre) < 0 ||
-                   write_dbl_attr(g, "radius", 0, &r->radius) < 0 ||
-                   write_dbl_attr(g, "height", 0, &r->height) < 0)
+                   h5u_write_dbl_attr(g, "centre", 3, r->centre) < 0 ||
+                   h5u_write_dbl_attr(g, "radius", 0, &r->radius) < 0 ||
+                   h5u_write_dbl_attr(g, "height", 0, &r->height) < 0)
             goto done;
         h5u_close_id(&g, H5Gclose);
     }
@@ -1397,25 +1306,27 @@ static int write_contents(hid_t fid, const sh_scene *sc)
     if (sc->run.present) {
         const sh_run *r = &sc->run;
         if ((g = h5u_make_group(fid, "run")) < 0 ||
-            write_dbl_attr(g, "dt", 0, &r->dt) < 0 ||
-            write_int_attr(g, "n_steps", r->n_steps) < 0 ||
+            h5u_write_dbl_attr(g, "dt", 0, &r->dt) < 0 ||
+            h5u_write_int64_attr(g, "n_steps", r->n_steps) < 0 ||
             h5u_write_str_attr(g, "solver", r->solver) < 0 ||
-            write_dbl_attr(g, "newmark_gamma", 0, &r->newmark_gamma) < 0 ||
-            write_dbl_attr(g, "newmark_beta", 0, &r->newmark_beta) < 0)
+            h5u_write_dbl_attr(g, "newmark_gamma", 0, &r->newmark_gamma) < 0 ||
+            h5u_write_dbl_attr(g, "newmark_beta", 0, &r->newmark_beta) < 0)
             goto done;
-        if (r->has_gravity && write_dbl_attr(g, "gravity", 3, r->gravity) < 0)
+        if (r->has_gravity &&
+            h5u_write_dbl_attr(g, "gravity", 3, r->gravity) < 0)
             goto done;
         if (r->output_every > 0 &&
-            write_int_attr(g, "output_every", r->output_every) < 0)
+            h5u_write_int64_attr(g, "output_every", r->output_every) < 0)
             goto done;
         if (r->checkpoint_every > 0 &&
-            write_int_attr(g, "checkpoint_every", r->checkpoint_every) < 0)
+            h5u_write_int64_attr(g, "checkpoint_every",
+                                 r->checkpoint_every) < 0)
             goto done;
         if (!isnan(r->d_contact) &&
-            write_dbl_attr(g, "d_contact", 0, &r->d_contact) < 0)
+            h5u_write_dbl_attr(g, "d_contact", 0, &r->d_contact) < 0)
             goto done;
         if (!isnan(r->d_overlap) &&
-            write_dbl_attr(g, "d_overlap", 0, &r->d_overlap) < 0)
+            h5u_write_dbl_attr(g, "d_overlap", 0, &r->d_overlap) < 0)
             goto done;
         h5u_close_id(&g, H5Gclose);
     }
@@ -1484,7 +1395,7 @@ int sh_scene_write(const char *path, const sh_scene *sc,
     char creator[64];
     snprintf(creator, sizeof creator, "shdda %s", sh_version());
     if (h5u_write_str_attr(fid, "format", SH_SCENE_FORMAT) < 0 ||
-        write_int32_attr(fid, "format_version", SH_SCENE_FORMAT_VERSION) < 0 ||
+        h5u_write_int_attr(fid, "format_version", SH_SCENE_FORMAT_VERSION) < 0 ||
         h5u_write_str_attr(fid, "sh_convention", SH_CONVENTION) < 0 ||
         h5u_write_str_attr(fid, "coef_ordering", COEF_ORDERING) < 0 ||
         h5u_write_str_attr(fid, "length_unit", "m") < 0 ||
@@ -1533,7 +1444,8 @@ fail: {
 typedef struct rctx {
     const char *path;
     sh_status *st;
-    char why[200];
+    char why[200];      /* h5u_reason() */
+    sh_status ae;       /* the h5u_read_*_attr() failures */
 } rctx;
 
 /* dataset `name` in g with rank and dims; dims[0] = n rows (checked if
@@ -1709,10 +1621,10 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
     double deg;
     int rc = SH_OK;
     sh_shape *s = NULL;
-    int r = read_num_attr(g, "degree", 1, &deg, 1, c->why, sizeof c->why);
+    int r = h5u_read_num_attr(g, "degree", 1, &deg, 1, &c->ae);
     if (r <= 0) {
         rc = sh_status_set(c->st, SH_EFORMAT, "%s: %s: %s", c->path, gname,
-                           r < 0 ? c->why : "no 'degree' attribute");
+                           r < 0 ? c->ae.msg : "no 'degree' attribute");
         goto done;
     }
     if (deg < 0 || deg > SH_NMAX) {
@@ -1753,25 +1665,25 @@ static int read_shape_group(rctx *c, hid_t gsh, int i, sh_shape **out)
                 goto done;
             }
     }
-    r = h5u_read_str_attr(g, "name", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "name", &str, &c->ae);
     if (r < 0) {
         rc = sh_status_set(c->st, SH_EFORMAT, "%s: %s: %s", c->path, gname,
-                           c->why);
+                           c->ae.msg);
         goto done;
     }
     snprintf(s->name, sizeof s->name, "%s", r ? str : nm);
     free(str);
     str = NULL;
-    r = h5u_read_str_attr(g, "length_unit", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "length_unit", &str, &c->ae);
     if (r < 0) {
         rc = sh_status_set(c->st, SH_EFORMAT, "%s: %s: %s", c->path, gname,
-                           c->why);
+                           c->ae.msg);
         goto done;
     }
     snprintf(s->length_unit, sizeof s->length_unit, "%s", r ? str : "unknown");
     free(str);
     str = NULL;
-    r = h5u_read_str_attr(g, "source", &str, c->why, sizeof c->why);
+    r = h5u_read_str_attr(g, "source", &str, &c->ae);
     if (r > 0 && str[0]) {
         s->source = str;
         str = NULL;
@@ -2171,7 +2083,7 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         char *k = NULL;
         sh_region *r = &sc->region;
         if ((g = H5Gopen2(fid, "region", H5P_DEFAULT)) < 0 ||
-            h5u_read_str_attr(g, "kind", &k, c->why, sizeof c->why) <= 0) {
+            h5u_read_str_attr(g, "kind", &k, &c->ae) <= 0) {
             free(k);
             rc = sh_status_set(st, SH_EFORMAT, "%s: /region has no 'kind'",
                                c->path);
@@ -2180,18 +2092,14 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         int bad = 0;
         if (strcmp(k, "box") == 0) {
             r->kind = SH_REGION_BOX;
-            bad = read_num_attr(g, "lo", 3, r->lo, 0, c->why,
-                                sizeof c->why) <= 0 ||
-                  read_num_attr(g, "hi", 3, r->hi, 0, c->why,
-                                sizeof c->why) <= 0;
+            bad = h5u_read_num_attr(g, "lo", 3, r->lo, 0, &c->ae) <= 0 ||
+                  h5u_read_num_attr(g, "hi", 3, r->hi, 0, &c->ae) <= 0;
         } else if (strcmp(k, "cylinder") == 0) {
             r->kind = SH_REGION_CYLINDER;
-            bad = read_num_attr(g, "centre", 3, r->centre, 0, c->why,
-                                sizeof c->why) <= 0 ||
-                  read_num_attr(g, "radius", 1, &r->radius, 0, c->why,
-                                sizeof c->why) <= 0 ||
-                  read_num_attr(g, "height", 1, &r->height, 0, c->why,
-                                sizeof c->why) <= 0;
+            bad =
+                h5u_read_num_attr(g, "centre", 3, r->centre, 0, &c->ae) <= 0 ||
+                h5u_read_num_attr(g, "radius", 1, &r->radius, 0, &c->ae) <= 0 ||
+                h5u_read_num_attr(g, "height", 1, &r->height, 0, &c->ae) <= 0;
         } else {
             rc = sh_status_set(st, SH_EFORMAT, "%s: /region kind '%s' unknown "
                                "(box, cylinder)", c->path, k);
@@ -2218,10 +2126,10 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
         }
         r->present = 1;
 #define RUN_NUM(nm, cnt, isint, dst, req)                                     \
-        x = read_num_attr(g, nm, cnt, v, isint, c->why, sizeof c->why);       \
+        x = h5u_read_num_attr(g, nm, cnt, v, isint, &c->ae);                  \
         if (x < 0 || (x == 0 && (req))) {                                     \
             rc = sh_status_set(st, SH_EFORMAT, "%s: /run: %s", c->path,       \
-                               x < 0 ? c->why : "no attribute '" nm "'");     \
+                               x < 0 ? c->ae.msg : "no attribute '" nm "'");  \
             goto done;                                                        \
         }                                                                     \
         if (x > 0) { dst; }
@@ -2237,9 +2145,10 @@ static int read_contents(rctx *c, hid_t fid, sh_scene *sc)
                 (r->has_gravity = 1, memcpy(r->gravity, v, sizeof v)), 0)
 #undef RUN_NUM
         char *s = NULL;
-        x = h5u_read_str_attr(g, "solver", &s, c->why, sizeof c->why);
+        x = h5u_read_str_attr(g, "solver", &s, &c->ae);
         if (x < 0) {
-            rc = sh_status_set(st, SH_EFORMAT, "%s: /run: %s", c->path, c->why);
+            rc = sh_status_set(st, SH_EFORMAT, "%s: /run: %s", c->path,
+                               c->ae.msg);
             goto done;
         }
         if (x > 0) {
@@ -2288,7 +2197,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
                                  path, why);
         return sh_status_set(st, SH_EFORMAT, "%s: not an HDF5 file", path);
     }
-    rctx c = {path, st, ""};
+    rctx c = {path, st, "", {SH_OK, ""}};
     sh_status local;
     if (!c.st) {
         sh_status_clear(&local);
@@ -2297,10 +2206,10 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     int rc = SH_OK;
     char *s = NULL;
     sh_scene *sc = NULL;
-    int r = h5u_read_str_attr(fid, "format", &s, c.why, sizeof c.why);
+    int r = h5u_read_str_attr(fid, "format", &s, &c.ae);
     if (r <= 0) {
         rc = sh_status_set(c.st, SH_EFORMAT, "%s: %s", path,
-                           r < 0 ? c.why
+                           r < 0 ? c.ae.msg
                                  : "no root 'format' attribute: not an shdda "
                                    "file");
         goto done;
@@ -2314,10 +2223,10 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     free(s);
     s = NULL;
     double ver;
-    r = read_num_attr(fid, "format_version", 1, &ver, 1, c.why, sizeof c.why);
+    r = h5u_read_num_attr(fid, "format_version", 1, &ver, 1, &c.ae);
     if (r <= 0) {
         rc = sh_status_set(c.st, SH_EFORMAT, "%s: %s", path,
-                           r < 0 ? c.why : "no 'format_version' attribute");
+                           r < 0 ? c.ae.msg : "no 'format_version' attribute");
         goto done;
     }
     if (ver != SH_SCENE_FORMAT_VERSION) {
@@ -2327,7 +2236,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
                            path, ver, SH_SCENE_FORMAT_VERSION);
         goto done;
     }
-    r = h5u_read_str_attr(fid, "length_unit", &s, c.why, sizeof c.why);
+    r = h5u_read_str_attr(fid, "length_unit", &s, &c.ae);
     if (r <= 0 || strcmp(s, "m") != 0) {
         rc = sh_status_set(c.st, SH_EFORMAT,
                            "%s: length_unit '%s': a scene must be in metres "
@@ -2343,7 +2252,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     }
     if ((rc = read_contents(&c, fid, sc)))
         goto done;
-    r = h5u_read_str_attr(fid, "history", &s, c.why, sizeof c.why);
+    r = h5u_read_str_attr(fid, "history", &s, &c.ae);
     if (r > 0) {
         sc->history = s;
         s = NULL;

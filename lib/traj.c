@@ -35,86 +35,7 @@ static const char UNITS_DESC[] =
     "velocity (m/s), frames/omega = angular velocity, world frame (rad/s); "
     "contacts: point (m), unit normal from B into A, gap (m), force on A (N)";
 
-/* ---- small HDF5 helpers (same conventions as lib/h5shape.c) --------------*/
-
-
-
-
-
-static int write_int_attr(hid_t obj, const char *name, int val)
-{
-    hid_t sp = -1, a = -1;
-    int ok = 0;
-    if ((sp = H5Screate(H5S_SCALAR)) >= 0 &&
-        (a = H5Acreate2(obj, name, H5T_STD_I32LE, sp, H5P_DEFAULT,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Awrite(a, H5T_NATIVE_INT, &val) >= 0)
-        ok = 1;
-    h5u_close_id(&a, H5Aclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
-
-/* String attribute into a malloc'ed string: 1 read, 0 absent, -1 error. */
-static int read_str_attr(hid_t obj, const char *name, char **out)
-{
-    *out = NULL;
-    htri_t ex = H5Aexists(obj, name);
-    if (ex <= 0)
-        return ex < 0 ? -1 : 0;
-    hid_t a = -1, t = -1, sp = -1, mt = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) < 0 ||
-        (t = H5Aget_type(a)) < 0 || (sp = H5Aget_space(a)) < 0 ||
-        H5Tget_class(t) != H5T_STRING ||
-        H5Sget_simple_extent_npoints(sp) != 1)
-        goto done;
-    htri_t var = H5Tis_variable_str(t);
-    if (var > 0) {
-        char *p = NULL;
-        if ((mt = H5Tcopy(H5T_C_S1)) < 0 || H5Tset_size(mt, H5T_VARIABLE) < 0 ||
-            H5Tset_cset(mt, H5Tget_cset(t)) < 0 || H5Aread(a, mt, &p) < 0)
-            goto done;
-        *out = strdup(p ? p : "");
-        if (p)
-            H5free_memory(p);
-    } else if (var == 0) {
-        size_t sz = H5Tget_size(t);
-        char *buf = calloc(sz + 1, 1);
-        if (!buf || (mt = H5Tcopy(t)) < 0 || H5Aread(a, mt, buf) < 0) {
-            free(buf);
-            goto done;
-        }
-        *out = buf;
-    }
-    rc = *out ? 1 : -1;
-done:
-    h5u_close_id(&mt, H5Tclose);
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
-}
-
-static int read_int_attr(hid_t obj, const char *name, long long *v)
-{
-    htri_t ex = H5Aexists(obj, name);
-    if (ex <= 0)
-        return ex < 0 ? -1 : 0;
-    hid_t a = -1, t = -1, sp = -1;
-    int rc = -1;
-    if ((a = H5Aopen(obj, name, H5P_DEFAULT)) >= 0 &&
-        (t = H5Aget_type(a)) >= 0 && (sp = H5Aget_space(a)) >= 0 &&
-        H5Tget_class(t) == H5T_INTEGER &&
-        H5Sget_simple_extent_npoints(sp) == 1 &&
-        H5Aread(a, H5T_NATIVE_LLONG, v) >= 0)
-        rc = 1;
-    h5u_close_id(&sp, H5Sclose);
-    h5u_close_id(&t, H5Tclose);
-    h5u_close_id(&a, H5Aclose);
-    return rc;
-}
+/* ---- small helpers (same conventions as lib/h5shape.c) -------------------*/
 
 static int has_hdf5_signature(const char *path)
 {
@@ -475,14 +396,15 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
     const char *stage = "root attributes";
     hid_t g = -1, sp = -1, pl = -1, d = -1;
     if (h5u_write_str_attr(t->fid, "format", SH_TRAJ_FORMAT) < 0 ||
-        write_int_attr(t->fid, "format_version", SH_TRAJ_FORMAT_VERSION) < 0 ||
+        h5u_write_int_attr(t->fid, "format_version",
+                           SH_TRAJ_FORMAT_VERSION) < 0 ||
         h5u_write_str_attr(t->fid, "length_unit", "m") < 0 ||
         h5u_write_str_attr(t->fid, "units", UNITS_DESC) < 0 ||
         h5u_write_str_attr(t->fid, "history", hist) < 0 ||
         h5u_write_str_attr(t->fid, "creator", creator) < 0 ||
         h5u_write_str_attr(t->fid, "scene_source", scene_path ? scene_path : "") < 0 ||
         h5u_write_str_attr(t->fid, "status", "incomplete (being written)") < 0 ||
-        write_int_attr(t->fid, "n_bodies", n_bodies) < 0)
+        h5u_write_int_attr(t->fid, "n_bodies", n_bodies) < 0)
         goto fail;
     stage = "/scene_file";
     {
@@ -883,7 +805,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
         rc = sh_status_set(st, SH_ENOMEM, "out of memory");
         goto done;
     }
-    int r = read_str_attr(fid, "format", &str);
+    int r = h5u_read_str_attr(fid, "format", &str, NULL);
     if (r <= 0) {
         rc = sh_status_set(st, SH_EFORMAT,
                            r < 0 ? "%s: unreadable root 'format' attribute"
@@ -901,7 +823,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
     free(str);
     str = NULL;
     long long v;
-    r = read_int_attr(fid, "format_version", &v);
+    r = h5u_read_int_attr(fid, "format_version", &v, NULL);
     if (r <= 0) {
         rc = sh_status_set(st, SH_EFORMAT, "%s: %s 'format_version' attribute",
                            path, r < 0 ? "unreadable" : "no");
@@ -915,7 +837,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
                            path, v, SH_TRAJ_FORMAT_VERSION);
         goto done;
     }
-    r = read_int_attr(fid, "n_bodies", &v);
+    r = h5u_read_int_attr(fid, "n_bodies", &v, NULL);
     if (r <= 0 || v < 1 || v > INT32_MAX / 8) {
         rc = sh_status_set(st, SH_EFORMAT,
                            r <= 0 ? "%s: %s 'n_bodies' attribute"
@@ -924,7 +846,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
         goto done;
     }
     int n = D->n_bodies = (int)v;
-    r = read_str_attr(fid, "status", &str);
+    r = h5u_read_str_attr(fid, "status", &str, NULL);
     snprintf(D->status, sizeof D->status, "%s", r > 0 ? str : "unknown");
     free(str);
     str = NULL;
