@@ -11,24 +11,17 @@
 #include "shdda/io.h"
 #include "shdda/pair.h"
 #include "check.h"
+#include "../../bench/pair_ref.h"
 
 static gsl_rng *rng;
 static sh_shape *S;
 static sh_pair_shape *PS;
 static sh_eval_ws *EW;
 
+/* the random rotation of the pair tests (same draws from rng) */
 static void rand_quat(double q[4])
 {
-    double n;
-    do {
-        n = 0;
-        for (int k = 0; k < 4; k++) {
-            q[k] = 2 * gsl_rng_uniform(rng) - 1;
-            n += q[k] * q[k];
-        }
-    } while (n > 1 || n < 1e-3);
-    n = sqrt(n);
-    for (int k = 0; k < 4; k++) q[k] /= n;
+    pref_rand_quat(rng, q);
 }
 
 static double v3d(const double a[3], const double b[3])
