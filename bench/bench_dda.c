@@ -92,11 +92,12 @@ typedef struct sim {
     sh_dda_ws *w;
 } sim;
 
-static void sim_open(sim *x, const sh_scene *sc, int solver, int threads)
+static void sim_open1(sim *x, const sh_scene *sc, int solver, int threads, int one_sided)
 {
     sh_dda_opts o;
     sh_dda_opts_default(&o);
     o.solver = solver;
+    o.one_sided_search = one_sided;
     o.nthreads = threads;
     sh_status st;
     if (sh_dda_model_build(sc, &o, &x->m, &st) || sh_dda_state_init(x->m, sc, &x->s, &st) ||
@@ -104,6 +105,11 @@ static void sim_open(sim *x, const sh_scene *sc, int solver, int threads)
         fprintf(stderr, "bench_dda: %s\n", st.msg);
         exit(1);
     }
+}
+
+static void sim_open(sim *x, const sh_scene *sc, int solver, int threads)
+{
+    sim_open1(x, sc, solver, threads, 0);
 }
 
 static void sim_close(sim *x)
@@ -204,14 +210,16 @@ int main(int argc, char **argv)
         sh_scene *sc = make_scene(n, shapes);
         double sps_paper = 0;
         static double t1000 = 0, c1000 = 0;
-        int solvers[3] = {SH_SOLVER_PAPER, SH_SOLVER_PGS, SH_SOLVER_APGD};
+        /* the default (pgs, seeds from both bodies), and the one-sided
+         * contact search: speed against overlap in the same run */
+        int solvers[4] = {SH_SOLVER_PAPER, SH_SOLVER_PGS, SH_SOLVER_PGS, SH_SOLVER_APGD};
         int steps_paper = 0;
-        for (int si = 0; si < 3; si++) {
-            int solver = solvers[si];
+        for (int si = 0; si < 4; si++) {
+            int solver = solvers[si], one_sided = si == 2;
             int steps = n >= 10000 ? 100 : 1000;
             if (!full && n == 1000 && solver != SH_SOLVER_PGS) steps = 300;
             sim x;
-            sim_open(&x, sc, solver, threads);
+            sim_open1(&x, sc, solver, threads, one_sided);
             tally ty;
             run(&x, steps, &ty);
             double sps = ty.steps / ty.el;
@@ -222,9 +230,9 @@ int main(int argc, char **argv)
                 if (ty.steps == steps_paper) snprintf(ratio, sizeof ratio, "%.1f×", sps / sps_paper);
                 else snprintf(ratio, sizeof ratio, "— (other steps)");
             }
-            if (n == 1000 && solver == SH_SOLVER_PGS) t1000 = ty.el, c1000 = ty.cpu;
-            printf("| %d | %s | %ld%s | %.2f | %.1f | %s | %.1f | %.2f | %.1f | %.2g | %.2g |\n", n, sname[solver],
-                   ty.steps, ty.failed ? " (failed)" : "", ty.el, sps, ratio, (double)ty.contacts / ty.steps,
+            if (n == 1000 && solver == SH_SOLVER_PGS && !one_sided) t1000 = ty.el, c1000 = ty.cpu;
+            printf("| %d | %s%s | %ld%s | %.2f | %.1f | %s | %.1f | %.2f | %.1f | %.2g | %.2g |\n", n, sname[solver],
+                   one_sided ? ", one-sided search" : "", ty.steps, ty.failed ? " (failed)" : "", ty.el, sps, ratio, (double)ty.contacts / ty.steps,
                    ty.contacts ? ty.el * 1e6 / ty.contacts : 0.0, (double)ty.iters / ty.steps, ty.ov / rmin,
                    ty.endov / rmin);
             fflush(stdout);

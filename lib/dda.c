@@ -618,6 +618,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
             }
             o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + 0.05 * m->size_min;
             o.max_pen = fmax(o.max_pen, 10 * m->d_overlap);
+            o.both_sides = m->both_sides;
             int n = 0, rc;
             if (b >= 0 && w->pc_slot[k] >= 0) {
                 /* warm start: refine last steps' contacts unless the pair

@@ -50,6 +50,7 @@ struct sh_dda_model {
     double d_overlap, tol;
     int max_iter, max_contacts, nthreads;
     int pair_cache;                     /* 1: warm-started narrow phase */
+    int both_sides;                     /* body-body seeds from both bodies */
     int correct_overlap;
     double overlap_k, max_move;
     double restitution;                 /* normal restitution (default 0) */

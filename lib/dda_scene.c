@@ -113,6 +113,7 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
         m->g[k] = run->has_gravity ? run->gravity[k] : 0.0;
     m->max_iter = o->max_iter > 0 ? o->max_iter : 1000;
     m->pair_cache = !o->no_pair_cache;
+    m->both_sides = !o->one_sided_search;
     m->nthreads = o->nthreads > 0 ? o->nthreads : 1;
     m->correct_overlap = o->correct_overlap;
     m->overlap_k = o->overlap_k > 0 ? o->overlap_k : 0.4;

@@ -21,7 +21,7 @@ typedef struct dda_cli {
 
 enum { OPT_STEPS = CLI_OPT_TOOL, OPT_DT, OPT_SOLVER, OPT_OUT_EVERY, OPT_CK_EVERY, OPT_CK,
        OPT_RESTART, OPT_TOL, OPT_MAXIT, OPT_DCONTACT, OPT_DOVERLAP, OPT_GAMMA, OPT_BETA,
-       OPT_SIMPLEX, OPT_MAXC, OPT_REST };
+       OPT_SIMPLEX, OPT_MAXC, OPT_REST, OPT_ONESIDED };
 
 static const char usage[] = "Usage: sh-dda SCENE.h5 -o TRAJ.h5 [options]\n";
 static const char help[] =
@@ -62,7 +62,11 @@ static const char help[] =
 "      --paper-mass        mass properties by the paper's simplex integration\n"
 "      --restitution E     normal restitution in [0, 1] (default 0, plastic\n"
 "                          impacts; the paper's position-level contact with\n"
-"                          --solver paper is close to elastic)\n";
+"                          --solver paper is close to elastic)\n"
+"      --one-sided-search  seed body-body contacts from one body's vertices\n"
+"                          only: about 1/3 less CPU, but penetrations of a\n"
+"                          few % of a radius can go unseen in dense piles\n"
+"                          (default: both bodies)\n";
 
 static const struct option longopts[] = {
     {"steps", required_argument, NULL, OPT_STEPS},
@@ -81,6 +85,7 @@ static const struct option longopts[] = {
     {"max-contacts", required_argument, NULL, OPT_MAXC},
     {"paper-mass", no_argument, NULL, OPT_SIMPLEX},
     {"restitution", required_argument, NULL, OPT_REST},
+    {"one-sided-search", no_argument, NULL, OPT_ONESIDED},
     {NULL, 0, NULL, 0},
 };
 
@@ -112,6 +117,7 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
     case OPT_MAXC: rc = cli_parse_long(c, "--max-contacts", arg, 1, 100000000L, &v); d->o.max_contacts = (int)v; break;
     case OPT_SIMPLEX: d->o.paper_simplex = 1; break;
     case OPT_REST: rc = cli_parse_double(c, "--restitution", arg, 0, 1, &d->o.restitution); break;
+    case OPT_ONESIDED: d->o.one_sided_search = 1; break;
     default: return cli_usage_error(c, "unknown option");
     }
     return rc;

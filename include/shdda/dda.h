@@ -87,6 +87,11 @@ typedef struct sh_dda_opts {
                                steps' contacts, sh_pair_contacts_cached) */
     double restitution;     /* normal restitution coefficient e in [0, 1]
                                (default 0: plastic impacts; cone solver) */
+    int one_sided_search;   /* 1: body-body contact seeds from one body's
+                               vertices only (sh_pair_opts.both_sides = 0):
+                               about 1/3 less CPU per step, but penetrations
+                               of a few % of a radius can go unseen in dense
+                               piles (docs/DDA.md); default 0: both bodies */
 } sh_dda_opts;
 void sh_dda_opts_default(sh_dda_opts *o);
 

@@ -114,3 +114,20 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     run h5val ta.h5 "int(np.sum(f['frames/contact_count'][()]))"
     [ "$output" -gt 0 ]
 }
+
+@test "sh-dda --one-sided-search: the same collision of two grains as the default (both sides)" {
+    # one contact region between the two grains: seeding from both bodies
+    # finds the same common-normal pair (polished to ~1e-15 m) as seeding
+    # from one, so over 400 steps the positions agree to rounding; 1e-9 m
+    # is the bar (grains of radius ~1 m)
+    make_scene 400
+    "$SH_BIN/sh-dda" -q scene.h5 -o tb.h5
+    "$SH_BIN/sh-dda" -q scene.h5 --one-sided-search -o t1.h5
+    run h5val t1.h5 "'%.3g' % np.abs(f['frames/pos'][-1] - h5py.File('tb.h5','r')['frames/pos'][-1]).max()"
+    assert_success
+    "$PYTHON" -c "import sys; sys.exit(0 if float('$output') <= 1e-9 else 1)"
+    run h5val t1.h5 "int(np.sum(f['frames/contact_count'][()]))"
+    [ "$output" -gt 0 ]
+    run "$SH_BIN/sh-dda" --help
+    assert_output --partial "--one-sided-search"
+}
