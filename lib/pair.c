@@ -1254,7 +1254,10 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
     if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
         return;
     c->converged = 0;
-    if (val < tnear || c->gap < tnear)
+    /* only where the Newtons ended at touching (|gap| ~ 0: a crossing of the
+     * surfaces, where a penetration may hide); elsewhere the fallback
+     * (measured on bench_pair) only re-finds contacts of other seeds */
+    if (fabs(c->gap) < 0.01 * tnear)
         nested_fallback(A, B, s0, it + it2, o, c, w);
 }
 
