@@ -7,7 +7,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
 #include "h5util.h"
@@ -39,45 +38,6 @@ static const char MASS_DESC[] =
 
 /* ---- small helpers -------------------------------------------------------*/
 
-/* float64 dataset; rank 0 (scalar), 1 or 2. */
-static int write_dset(hid_t loc, const char *name, int rank,
-                      const hsize_t *dims, const double *data)
-{
-    hid_t sp = -1, pl = -1, d = -1;
-    int ok = 0;
-    sp = rank == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(rank, dims, NULL);
-    if (sp >= 0 && (pl = H5Pcreate(H5P_DATASET_CREATE)) >= 0 &&
-        H5Pset_obj_track_times(pl, 0) >= 0 &&
-        (d = H5Dcreate2(loc, name, H5T_IEEE_F64LE, sp, H5P_DEFAULT, pl,
-                        H5P_DEFAULT)) >= 0 &&
-        H5Dwrite(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0)
-        ok = 1;
-    h5u_close_id(&d, H5Dclose);
-    h5u_close_id(&pl, H5Pclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
-/* Is there an HDF5 signature at 0, 512, 1024, ... ? (to tell "not HDF5"
- * from "damaged HDF5" in messages) */
-static int has_hdf5_signature(const char *path)
-{
-    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a,
-                                         '\n'};
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return 0;
-    int found = 0;
-    for (long off = 0; off <= (1L << 30) && !found; off = off ? 2 * off : 512) {
-        unsigned char b[8];
-        if (fseek(f, off, SEEK_SET) != 0 || fread(b, 1, 8, f) != 8)
-            break;
-        found = memcmp(b, sig, 8) == 0;
-    }
-    fclose(f);
-    return found;
-}
-
 /* Open an existing file read-only (or read-write), with useful messages. */
 static int open_file(const char *path, hid_t *fid, sh_status *st)
 {
@@ -89,7 +49,7 @@ static int open_file(const char *path, hid_t *fid, sh_status *st)
     if (*fid < 0) {
         char why[200];
         h5u_reason(why, sizeof why);
-        if (has_hdf5_signature(path))
+        if (h5u_has_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",
                                  path, why);
@@ -118,61 +78,22 @@ static int read_format(hid_t fid, const char *path, char *fmt, size_t len,
 
 /* ---- writing -------------------------------------------------------------*/
 
-static void iso_date(char *buf, size_t len)
-{
-    time_t t = time(NULL);
-    const char *sde = getenv("SOURCE_DATE_EPOCH"); /* reproducible builds */
-    if (sde && *sde) {
-        char *end;
-        long long v = strtoll(sde, &end, 10);
-        if (*end == '\0' && v >= 0)
-            t = (time_t)v;
-    }
-    struct tm tm;
-    if (gmtime_r(&t, &tm) && strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm) > 0)
-        return;
-    snprintf(buf, len, "unknown date");
-}
-
-static char *make_history(const sh_provenance *prov)
-{
-    char date[64];
-    iso_date(date, sizeof date);
-    const char *old = prov && prov->history ? prov->history : "";
-    const char *cmd = prov && prov->command_line ? prov->command_line : NULL;
-    size_t lo = strlen(old);
-    while (lo > 0 && old[lo - 1] == '\n')
-        lo--;
-    char fallback[64];
-    if (!cmd) {
-        snprintf(fallback, sizeof fallback, "shdda %s (library call)",
-                 sh_version());
-        cmd = fallback;
-    }
-    size_t len = lo + strlen(date) + strlen(cmd) + 8;
-    char *h = malloc(len);
-    if (!h)
-        return NULL;
-    snprintf(h, len, "%.*s%s%s: %s", (int)lo, old, lo ? "\n" : "", date, cmd);
-    return h;
-}
-
 static int write_mass(hid_t g, const sh_mass *m)
 {
     hsize_t d3 = 3, d33[2] = {3, 3}, d10 = 10, d6 = 6;
     if (h5u_write_str_attr(g, "description", MASS_DESC) < 0 ||
-        write_dset(g, "volume", 0, NULL, &m->volume) < 0 ||
-        write_dset(g, "centroid", 1, &d3, m->centroid) < 0 ||
-        write_dset(g, "inertia", 2, d33, m->inertia) < 0 ||
-        write_dset(g, "principal_moments", 1, &d3, m->principal) < 0 ||
-        write_dset(g, "principal_axes", 2, d33, m->axes) < 0 ||
-        write_dset(g, "area", 0, NULL, &m->area) < 0 ||
-        write_dset(g, "moments", 1, &d10, m->moments) < 0 ||
-        write_dset(g, "bbox", 1, &d6, m->bbox) < 0 ||
-        write_dset(g, "r_min", 0, NULL, &m->r_min) < 0 ||
-        write_dset(g, "r_max", 0, NULL, &m->r_max) < 0 ||
-        write_dset(g, "esd", 0, NULL, &m->esd) < 0 ||
-        write_dset(g, "sphericity", 0, NULL, &m->sphericity) < 0)
+        h5u_write_dbl_dset(g, "volume", 0, NULL, &m->volume) < 0 ||
+        h5u_write_dbl_dset(g, "centroid", 1, &d3, m->centroid) < 0 ||
+        h5u_write_dbl_dset(g, "inertia", 2, d33, m->inertia) < 0 ||
+        h5u_write_dbl_dset(g, "principal_moments", 1, &d3, m->principal) < 0 ||
+        h5u_write_dbl_dset(g, "principal_axes", 2, d33, m->axes) < 0 ||
+        h5u_write_dbl_dset(g, "area", 0, NULL, &m->area) < 0 ||
+        h5u_write_dbl_dset(g, "moments", 1, &d10, m->moments) < 0 ||
+        h5u_write_dbl_dset(g, "bbox", 1, &d6, m->bbox) < 0 ||
+        h5u_write_dbl_dset(g, "r_min", 0, NULL, &m->r_min) < 0 ||
+        h5u_write_dbl_dset(g, "r_max", 0, NULL, &m->r_max) < 0 ||
+        h5u_write_dbl_dset(g, "esd", 0, NULL, &m->esd) < 0 ||
+        h5u_write_dbl_dset(g, "sphericity", 0, NULL, &m->sphericity) < 0)
         return -1;
     return 0;
 }
@@ -188,24 +109,13 @@ static int write_one_shape(hid_t gshapes, int i, const sh_shape *s)
         h5u_write_str_attr(g, "name", s->name) >= 0 &&
         h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
         h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
-        write_dset(g, "coef", 2, dims, s->coef) >= 0 &&
-        write_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
+        h5u_write_dbl_dset(g, "coef", 2, dims, s->coef) >= 0 &&
+        h5u_write_dbl_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
         (gm = h5u_make_group(g, "mass")) >= 0 && write_mass(gm, &s->mass) >= 0)
         ok = 1;
     h5u_close_id(&gm, H5Gclose);
     h5u_close_id(&g, H5Gclose);
     return ok ? 0 : -1;
-}
-
-static void dir_of(const char *path, char *dir, size_t len)
-{
-    const char *sl = strrchr(path, '/');
-    if (!sl)
-        snprintf(dir, len, ".");
-    else if (sl == path)
-        snprintf(dir, len, "/");
-    else
-        snprintf(dir, len, "%.*s", (int)(sl - path), path);
 }
 
 int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
@@ -242,7 +152,8 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
     for (int i = 1; i < n; i++)
         if (strcmp(shapes[i]->length_unit, unit) != 0)
             unit = "mixed";
-    char *hist = make_history(prov);
+    char *hist = h5u_make_history(prov ? prov->history : NULL,
+                                  prov ? prov->command_line : NULL);
     size_t tl = strlen(path) + 64;
     char *tmp = malloc(tl);
     if (!hist || !tmp) {
@@ -266,7 +177,7 @@ int sh_h5_write_shapes(const char *path, sh_shape *const *shapes, int n,
                 continue; /* raced with another writer: next name */
             char dir[4096], why[200];
             h5u_reason(why, sizeof why);
-            dir_of(path, dir, sizeof dir);
+            h5u_dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
                                    path, dir, strerror(errno));

@@ -3,6 +3,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include "h5util.h"
 
 void h5u_close_id(hid_t *id, herr_t (*fn)(hid_t))
@@ -36,6 +37,103 @@ hid_t h5u_make_group(hid_t loc, const char *name)
         g = H5Gcreate2(loc, name, H5P_DEFAULT, pl, H5P_DEFAULT);
     H5Pclose(pl);
     return g;
+}
+
+/* ---- files and provenance ------------------------------------------------*/
+
+int h5u_has_signature(const char *path)
+{
+    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a,
+                                         '\n'};
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return 0;
+    int found = 0;
+    for (long off = 0; off <= (1L << 30) && !found; off = off ? 2 * off : 512) {
+        unsigned char b[8];
+        if (fseek(f, off, SEEK_SET) != 0 || fread(b, 1, 8, f) != 8)
+            break;
+        found = memcmp(b, sig, 8) == 0;
+    }
+    fclose(f);
+    return found;
+}
+
+void h5u_dir_of(const char *path, char *dir, size_t len)
+{
+    const char *sl = strrchr(path, '/');
+    if (!sl)
+        snprintf(dir, len, ".");
+    else if (sl == path)
+        snprintf(dir, len, "/");
+    else
+        snprintf(dir, len, "%.*s", (int)(sl - path), path);
+}
+
+void h5u_iso_date(char *buf, size_t len)
+{
+    time_t t = time(NULL);
+    const char *sde = getenv("SOURCE_DATE_EPOCH"); /* reproducible files */
+    if (sde && *sde) {
+        char *end;
+        long long v = strtoll(sde, &end, 10);
+        if (*end == '\0' && v >= 0)
+            t = (time_t)v;
+    }
+    struct tm tm;
+    if (gmtime_r(&t, &tm) && strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm) > 0)
+        return;
+    snprintf(buf, len, "unknown date");
+}
+
+char *h5u_make_history(const char *history, const char *command_line)
+{
+    char date[64];
+    h5u_iso_date(date, sizeof date);
+    const char *old = history ? history : "";
+    const char *cmd = command_line;
+    size_t lo = strlen(old);
+    while (lo > 0 && old[lo - 1] == '\n')
+        lo--;
+    char fallback[64];
+    if (!cmd) {
+        snprintf(fallback, sizeof fallback, "shdda %s (library call)",
+                 sh_version());
+        cmd = fallback;
+    }
+    size_t len = lo + strlen(date) + strlen(cmd) + 8;
+    char *h = malloc(len);
+    if (!h)
+        return NULL;
+    snprintf(h, len, "%.*s%s%s: %s", (int)lo, old, lo ? "\n" : "", date, cmd);
+    return h;
+}
+
+/* ---- dataset writers ------------------------------------------------------*/
+
+int h5u_write_dset(hid_t loc, const char *name, int rank, const hsize_t *dims,
+                   hid_t ftype, hid_t mtype, const void *data)
+{
+    hid_t sp = -1, pl = -1, d = -1;
+    int ok = 0;
+    sp = rank == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(rank, dims, NULL);
+    if (sp >= 0 && (pl = H5Pcreate(H5P_DATASET_CREATE)) >= 0 &&
+        H5Pset_obj_track_times(pl, 0) >= 0 &&
+        (d = H5Dcreate2(loc, name, ftype, sp, H5P_DEFAULT, pl, H5P_DEFAULT)) >=
+            0 &&
+        H5Dwrite(d, mtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0)
+        ok = 1;
+    h5u_close_id(&d, H5Dclose);
+    h5u_close_id(&pl, H5Pclose);
+    h5u_close_id(&sp, H5Sclose);
+    return ok ? 0 : -1;
+}
+
+int h5u_write_dbl_dset(hid_t loc, const char *name, int rank,
+                       const hsize_t *dims, const double *data)
+{
+    return h5u_write_dset(loc, name, rank, dims, H5T_IEEE_F64LE,
+                          H5T_NATIVE_DOUBLE, data);
 }
 
 /* ---- attribute writers ----------------------------------------------------*/

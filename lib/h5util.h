@@ -2,15 +2,17 @@
  * scene, trajectory and checkpoint files (lib/h5shape.c, lib/scene.c,
  * lib/traj.c, lib/dda_io.c).
  *
- * Attribute helpers, one contract for all:
- *   writers create the attribute (the string writer replaces an existing
- *   one, the numeric writers fail on one) and return 0, or -1 with nothing
- *   set: the caller names what it was writing and h5u_reason() gives the
- *   HDF5 cause;
+ * One contract for all:
+ *   writers (attributes and datasets) create the object (the string
+ *   attribute writer replaces an existing one, the others fail on one) and
+ *   return 0, or -1 with nothing set: the caller names what it was writing
+ *   and h5u_reason() gives the HDF5 cause;
  *   readers return 1 read, 0 absent (st untouched), or -1 with st set to
  *   SH_EFORMAT (SH_ENOMEM when out of memory) and a message that names the
  *   attribute but not the file or group ("attribute 'degree' is not an
- *   integer"): the caller prefixes those.  st may be NULL.
+ *   integer"): the caller prefixes those.  st may be NULL;
+ *   the file and provenance helpers cannot fail, except h5u_make_history,
+ *   which returns NULL when out of memory (the caller reports SH_ENOMEM).
  * None of them prints or aborts. */
 #ifndef SHDDA_H5UTIL_H
 #define SHDDA_H5UTIL_H
@@ -26,7 +28,32 @@ void h5u_reason(char *buf, size_t len);
 /* Group without time stamps (files identical for identical content). */
 hid_t h5u_make_group(hid_t loc, const char *name);
 
+/* ---- files and provenance ---- */
+/* 1 if path holds the HDF5 signature at offset 0, 512, 1024, 2048, ...
+ * (up to 1 GiB), else 0 (also when it cannot be read): to tell "not an
+ * HDF5 file" from "damaged HDF5 file" after H5Fopen fails. */
+int h5u_has_signature(const char *path);
+/* The directory of path into dir[len]: "." if path has no '/', "/" for a
+ * name in the root (to say which directory a failed create needed). */
+void h5u_dir_of(const char *path, char *dir, size_t len);
+/* The time, UTC "YYYY-MM-DDTHH:MM:SSZ", into buf[len]: SOURCE_DATE_EPOCH
+ * (whole seconds >= 0) if set, for reproducible files, else now;
+ * "unknown date" if it cannot be formatted. */
+void h5u_iso_date(char *buf, size_t len);
+/* A "history" attribute value: history (may be NULL; trailing newlines
+ * dropped) and, on a line of its own, "DATE: command_line" (DATE from
+ * h5u_iso_date; command_line NULL: "shdda VERSION (library call)").
+ * malloc'ed; NULL when out of memory. */
+char *h5u_make_history(const char *history, const char *command_line);
+
 /* ---- writers: 0 or -1 ---- */
+/* Dataset without time stamps, of file type ftype from memory type mtype:
+ * scalar if rank == 0, else of dims[0..rank-1]. */
+int h5u_write_dset(hid_t loc, const char *name, int rank, const hsize_t *dims,
+                   hid_t ftype, hid_t mtype, const void *data);
+/* float64 (little-endian) dataset, as h5u_write_dset. */
+int h5u_write_dbl_dset(hid_t loc, const char *name, int rank,
+                       const hsize_t *dims, const double *data);
 /* Scalar variable-length UTF-8 string attribute (replaces an existing one;
  * NULL writes ""). */
 int h5u_write_str_attr(hid_t obj, const char *name, const char *val);

@@ -7,7 +7,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
 #include "h5util.h"
@@ -939,39 +938,13 @@ void sh_scene_bbox(const sh_scene *sc, int walls, double bb[6])
     }
 }
 
-/* ---- HDF5 helpers (same conventions as lib/h5shape.c) ---------------------*/
-
-static int write_dset_t(hid_t loc, const char *name, int rank,
-                        const hsize_t *dims, hid_t ftype, hid_t mtype,
-                        const void *data)
-{
-    hid_t sp = -1, pl = -1, d = -1;
-    int ok = 0;
-    sp = rank == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(rank, dims, NULL);
-    if (sp >= 0 && (pl = H5Pcreate(H5P_DATASET_CREATE)) >= 0 &&
-        H5Pset_obj_track_times(pl, 0) >= 0 &&
-        (d = H5Dcreate2(loc, name, ftype, sp, H5P_DEFAULT, pl, H5P_DEFAULT)) >=
-            0 &&
-        H5Dwrite(d, mtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0)
-        ok = 1;
-    h5u_close_id(&d, H5Dclose);
-    h5u_close_id(&pl, H5Pclose);
-    h5u_close_id(&sp, H5Sclose);
-    return ok ? 0 : -1;
-}
-
-static int write_dset(hid_t loc, const char *name, int rank,
-                      const hsize_t *dims, const double *data)
-{
-    return write_dset_t(loc, name, rank, dims, H5T_IEEE_F64LE,
-                        H5T_NATIVE_DOUBLE, data);
-}
+/* ---- HDF5 helpers (the rest are in lib/h5util.c) -------------------------*/
 
 static int write_idset(hid_t loc, const char *name, int rank,
                        const hsize_t *dims, const int *data)
 {
-    return write_dset_t(loc, name, rank, dims, H5T_STD_I32LE, H5T_NATIVE_INT,
-                        data);
+    return h5u_write_dset(loc, name, rank, dims, H5T_STD_I32LE,
+                          H5T_NATIVE_INT, data);
 }
 
 /* 1-D dataset of n variable-length UTF-8 strings */
@@ -983,77 +956,9 @@ static int write_sdset(hid_t loc, const char *name, int n,
     hsize_t dim = (hsize_t)n;
     if ((t = H5Tcopy(H5T_C_S1)) >= 0 && H5Tset_size(t, H5T_VARIABLE) >= 0 &&
         H5Tset_cset(t, H5T_CSET_UTF8) >= 0)
-        ok = write_dset_t(loc, name, 1, &dim, t, t, s);
+        ok = h5u_write_dset(loc, name, 1, &dim, t, t, s);
     h5u_close_id(&t, H5Tclose);
     return ok;
-}
-
-static int has_hdf5_signature(const char *path)
-{
-    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a,
-                                         '\n'};
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return 0;
-    int found = 0;
-    for (long off = 0; off <= (1L << 30) && !found; off = off ? 2 * off : 512) {
-        unsigned char b[8];
-        if (fseek(f, off, SEEK_SET) != 0 || fread(b, 1, 8, f) != 8)
-            break;
-        found = memcmp(b, sig, 8) == 0;
-    }
-    fclose(f);
-    return found;
-}
-
-static void iso_date(char *buf, size_t len)
-{
-    time_t t = time(NULL);
-    const char *sde = getenv("SOURCE_DATE_EPOCH");
-    if (sde && *sde) {
-        char *end;
-        long long v = strtoll(sde, &end, 10);
-        if (*end == '\0' && v >= 0)
-            t = (time_t)v;
-    }
-    struct tm tm;
-    if (gmtime_r(&t, &tm) && strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm) > 0)
-        return;
-    snprintf(buf, len, "unknown date");
-}
-
-static char *make_history(const sh_provenance *prov)
-{
-    char date[64];
-    iso_date(date, sizeof date);
-    const char *old = prov && prov->history ? prov->history : "";
-    const char *cmd = prov && prov->command_line ? prov->command_line : NULL;
-    size_t lo = strlen(old);
-    while (lo > 0 && old[lo - 1] == '\n')
-        lo--;
-    char fallback[64];
-    if (!cmd) {
-        snprintf(fallback, sizeof fallback, "shdda %s (library call)",
-                 sh_version());
-        cmd = fallback;
-    }
-    size_t len = lo + strlen(date) + strlen(cmd) + 8;
-    char *h = malloc(len);
-    if (!h)
-        return NULL;
-    snprintf(h, len, "%.*s%s%s: %s", (int)lo, old, lo ? "\n" : "", date, cmd);
-    return h;
-}
-
-static void dir_of(const char *path, char *dir, size_t len)
-{
-    const char *sl = strrchr(path, '/');
-    if (!sl)
-        snprintf(dir, len, ".");
-    else if (sl == path)
-        snprintf(dir, len, "/");
-    else
-        snprintf(dir, len, "%.*s", (int)(sl - path), path);
 }
 
 /* ---- writing ---------------------------------------------------------------*/
@@ -1070,20 +975,20 @@ static int write_shape_group(hid_t gsh, int i, const sh_shape *s)
         h5u_write_str_attr(g, "name", s->name) >= 0 &&
         h5u_write_str_attr(g, "length_unit", s->length_unit) >= 0 &&
         h5u_write_str_attr(g, "source", s->source ? s->source : "") >= 0 &&
-        write_dset(g, "coef", 2, dims, s->coef) >= 0 &&
-        write_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
+        h5u_write_dbl_dset(g, "coef", 2, dims, s->coef) >= 0 &&
+        h5u_write_dbl_dset(g, "coef_chart2", 2, dims, s->coef2) >= 0 &&
         (gm = h5u_make_group(g, "mass")) >= 0 &&
         h5u_write_str_attr(gm, "description",
                        "unit density, body frame, shape length unit; "
                        "informational, recomputed from coef on reading") >= 0 &&
-        write_dset(gm, "volume", 0, NULL, &m->volume) >= 0 &&
-        write_dset(gm, "centroid", 1, &d3, m->centroid) >= 0 &&
-        write_dset(gm, "inertia", 2, d33, m->inertia) >= 0 &&
-        write_dset(gm, "area", 0, NULL, &m->area) >= 0 &&
-        write_dset(gm, "bbox", 1, &d6, m->bbox) >= 0 &&
-        write_dset(gm, "r_min", 0, NULL, &m->r_min) >= 0 &&
-        write_dset(gm, "r_max", 0, NULL, &m->r_max) >= 0 &&
-        write_dset(gm, "esd", 0, NULL, &m->esd) >= 0)
+        h5u_write_dbl_dset(gm, "volume", 0, NULL, &m->volume) >= 0 &&
+        h5u_write_dbl_dset(gm, "centroid", 1, &d3, m->centroid) >= 0 &&
+        h5u_write_dbl_dset(gm, "inertia", 2, d33, m->inertia) >= 0 &&
+        h5u_write_dbl_dset(gm, "area", 0, NULL, &m->area) >= 0 &&
+        h5u_write_dbl_dset(gm, "bbox", 1, &d6, m->bbox) >= 0 &&
+        h5u_write_dbl_dset(gm, "r_min", 0, NULL, &m->r_min) >= 0 &&
+        h5u_write_dbl_dset(gm, "r_max", 0, NULL, &m->r_max) >= 0 &&
+        h5u_write_dbl_dset(gm, "esd", 0, NULL, &m->esd) >= 0)
         ok = 1;
     h5u_close_id(&gm, H5Gclose);
     h5u_close_id(&g, H5Gclose);
@@ -1134,15 +1039,15 @@ static int write_contents(hid_t fid, const sh_scene *sc)
             goto done;
         for (int i = 0; i < n; i++)
             dv[i] = sc->materials[i].density;
-        if (write_dset(g, "density", 1, &dn, dv) < 0)
+        if (h5u_write_dbl_dset(g, "density", 1, &dn, dv) < 0)
             goto done;
         for (int i = 0; i < n; i++)
             dv[i] = sc->materials[i].mu;
-        if (write_dset(g, "mu", 1, &dn, dv) < 0)
+        if (h5u_write_dbl_dset(g, "mu", 1, &dn, dv) < 0)
             goto done;
         for (int i = 0; i < n; i++)
             dv[i] = sc->materials[i].cohesion;
-        if (write_dset(g, "cohesion", 1, &dn, dv) < 0)
+        if (h5u_write_dbl_dset(g, "cohesion", 1, &dn, dv) < 0)
             goto done;
         if (sc->n_pairs > 0) {
             int p = sc->n_pairs;
@@ -1157,11 +1062,11 @@ static int write_contents(hid_t fid, const sh_scene *sc)
                 goto done;
             for (int i = 0; i < p; i++)
                 dv[i] = sc->pairs[i].mu;
-            if (write_dset(g2, "mu", 1, &dp, dv) < 0)
+            if (h5u_write_dbl_dset(g2, "mu", 1, &dp, dv) < 0)
                 goto done;
             for (int i = 0; i < p; i++)
                 dv[i] = sc->pairs[i].cohesion;
-            if (write_dset(g2, "cohesion", 1, &dp, dv) < 0)
+            if (h5u_write_dbl_dset(g2, "cohesion", 1, &dp, dv) < 0)
                 goto done;
             h5u_close_id(&g2, H5Gclose);
         }
@@ -1198,23 +1103,23 @@ static int write_contents(hid_t fid, const sh_scene *sc)
                         big3[3 * i + d] = f == 0   ? sc->bodies[i].pose.pos[d]
                                           : f == 1 ? sc->bodies[i].vel[d]
                                                    : sc->bodies[i].omega[d];
-                if (write_dset(g, f == 0   ? "position"
-                                  : f == 1 ? "velocity"
-                                           : "angular_velocity",
-                               2, d3, big3) < 0)
+                if (h5u_write_dbl_dset(g, f == 0   ? "position"
+                                          : f == 1 ? "velocity"
+                                                   : "angular_velocity",
+                                       2, d3, big3) < 0)
                     okb = 0;
             }
             if (okb) {
                 for (int i = 0; i < n; i++)
                     for (int d = 0; d < 4; d++)
                         big3[4 * i + d] = sc->bodies[i].pose.q[d];
-                if (write_dset(g, "quaternion", 2, d4, big3) < 0)
+                if (h5u_write_dbl_dset(g, "quaternion", 2, d4, big3) < 0)
                     okb = 0;
             }
             if (okb) {
                 for (int i = 0; i < n; i++)
                     big3[i] = sc->bodies[i].pose.scale;
-                if (write_dset(g, "scale", 1, &dn, big3) < 0)
+                if (h5u_write_dbl_dset(g, "scale", 1, &dn, big3) < 0)
                     okb = 0;
             }
         }
@@ -1249,7 +1154,7 @@ static int write_contents(hid_t fid, const sh_scene *sc)
                     dv[3 * i + d] = f == 0   ? sc->walls[i].point[d]
                                     : f == 1 ? sc->walls[i].normal[d]
                                              : sc->walls[i].vel[d];
-            if (write_dset(g, dnames[f], 2, d3, dv) < 0)
+            if (h5u_write_dbl_dset(g, dnames[f], 2, d3, dv) < 0)
                 goto done;
         }
         iv[0] = 0;
@@ -1261,7 +1166,7 @@ static int write_contents(hid_t fid, const sh_scene *sc)
         for (int i = 0; i < n; i++)
             for (int j = 0; j < 3 * sc->walls[i].nvert; j++)
                 dv[k++] = sc->walls[i].vert[j];
-        if (nv > 0 && write_dset(g, "vertices", 2, dv3, dv) < 0)
+        if (nv > 0 && h5u_write_dbl_dset(g, "vertices", 2, dv3, dv) < 0)
             goto done;
         int ng = sc->n_groups;
         hsize_t dg = (hsize_t)ng;
@@ -1350,7 +1255,8 @@ int sh_scene_write(const char *path, const sh_scene *sc,
     sh_status_clear(&vs);
     if (sh_scene_validate(sc, &vs) != SH_OK)
         return sh_status_set(st, vs.code, "%s: not written: %s", path, vs.msg);
-    char *hist = make_history(prov);
+    char *hist = h5u_make_history(prov ? prov->history : NULL,
+                                  prov ? prov->command_line : NULL);
     size_t tl = strlen(path) + 64;
     char *tmp = malloc(tl);
     int rc = SH_OK;
@@ -1374,7 +1280,7 @@ int sh_scene_write(const char *path, const sh_scene *sc,
                 continue;
             char dir[4096], why[200];
             h5u_reason(why, sizeof why);
-            dir_of(path, dir, sizeof dir);
+            h5u_dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
                                    path, dir, strerror(errno));
@@ -2191,7 +2097,7 @@ int sh_scene_read(const char *path, sh_scene **out, sh_status *st)
     if (fid < 0) {
         char why[200];
         h5u_reason(why, sizeof why);
-        if (has_hdf5_signature(path))
+        if (h5u_has_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",
                                  path, why);

@@ -17,7 +17,6 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
-#include <time.h>
 #include <unistd.h>
 #include <hdf5.h>
 #include "h5util.h"
@@ -34,53 +33,6 @@ static const char UNITS_DESC[] =
     "centroid), scale from the embedded scene), frames/vel = centroid "
     "velocity (m/s), frames/omega = angular velocity, world frame (rad/s); "
     "contacts: point (m), unit normal from B into A, gap (m), force on A (N)";
-
-/* ---- small helpers (same conventions as lib/h5shape.c) -------------------*/
-
-static int has_hdf5_signature(const char *path)
-{
-    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a,
-                                         '\n'};
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return 0;
-    int found = 0;
-    for (long off = 0; off <= (1L << 30) && !found; off = off ? 2 * off : 512) {
-        unsigned char b[8];
-        if (fseek(f, off, SEEK_SET) != 0 || fread(b, 1, 8, f) != 8)
-            break;
-        found = memcmp(b, sig, 8) == 0;
-    }
-    fclose(f);
-    return found;
-}
-
-static void iso_date(char *buf, size_t len)
-{
-    time_t t = time(NULL);
-    const char *sde = getenv("SOURCE_DATE_EPOCH"); /* reproducible output */
-    if (sde && *sde) {
-        char *end;
-        long long v = strtoll(sde, &end, 10);
-        if (*end == '\0' && v >= 0)
-            t = (time_t)v;
-    }
-    struct tm tm;
-    if (gmtime_r(&t, &tm) && strftime(buf, len, "%Y-%m-%dT%H:%M:%SZ", &tm) > 0)
-        return;
-    snprintf(buf, len, "unknown date");
-}
-
-static void dir_of(const char *path, char *dir, size_t len)
-{
-    const char *s = strrchr(path, '/');
-    if (!s)
-        snprintf(dir, len, ".");
-    else if (s == path)
-        snprintf(dir, len, "/");
-    else
-        snprintf(dir, len, "%.*s", (int)(s - path), path);
-}
 
 /* ---- the dataset table -----------------------------------------------------
  * One row per extendible dataset: path, element type, per-row shape
@@ -332,27 +284,14 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
             t->d[k] = -1;
     }
     size_t tl = strlen(path) + 64;
-    char date[64];
-    iso_date(date, sizeof date);
-    char fallback[64];
-    snprintf(fallback, sizeof fallback, "shdda %s (library call)",
-             sh_version());
-    const char *cmd = command_line ? command_line : fallback;
-    size_t lo = scene_hist ? strlen(scene_hist) : 0;
-    while (lo > 0 && scene_hist[lo - 1] == '\n')
-        lo--;
-    size_t hl = lo + strlen(date) + strlen(cmd) + 8;
-    char *hist = malloc(hl);
+    char *hist = h5u_make_history(scene_hist, command_line);
+    free(scene_hist);
     if (!t || !(t->tmp = malloc(tl)) || !(t->path = strdup(path)) || !hist) {
         free(hist);
         free(scene);
-        free(scene_hist);
         traj_free(t);
         return sh_status_set(st, SH_ENOMEM, "out of memory");
     }
-    snprintf(hist, hl, "%.*s%s%s: %s", (int)lo, lo ? scene_hist : "",
-             lo ? "\n" : "", date, cmd);
-    free(scene_hist);
     t->n_bodies = n_bodies;
     t->last_step = -1;
     t->last_time = -INFINITY;
@@ -371,7 +310,7 @@ int sh_traj_create(sh_traj **out, const char *path, const char *scene_path,
                 continue;
             char dir[4096], why[200];
             h5u_reason(why, sizeof why);
-            dir_of(path, dir, sizeof dir);
+            h5u_dir_of(path, dir, sizeof dir);
             if (access(dir, W_OK | X_OK) != 0)
                 rc = sh_status_set(st, SH_EIO, "%s: cannot create: %s: %s",
                                    path, dir, strerror(errno));
@@ -788,7 +727,7 @@ int sh_traj_read(const char *path, sh_traj_data **out, sh_status *st)
     if (fid < 0) {
         char why[200];
         h5u_reason(why, sizeof why);
-        if (has_hdf5_signature(path))
+        if (h5u_has_signature(path))
             return sh_status_set(st, SH_EFORMAT,
                                  "%s: damaged or truncated HDF5 file (HDF5: %s)",
                                  path, why);
