@@ -1077,9 +1077,12 @@ static int is_contact(const sh_pair_body *A, const sh_pair_body *B, nstate *s, d
 /* Signed distance from A's surface point at (chart ca, t, p) to B's surface
  * (world units), the foot on B warm-started from (*cb, *tb, *pb) and
  * updated; g = its gradient in (t, p) by the envelope theorem,
- * n_B(foot) . dX_A/du.  Returns 0 if the projection failed. */
+ * n_B(foot) . dX_A/du, and *gn its length in length units (the tangential
+ * part of n_B; -1 where A's metric is degenerate).  Returns 0 if the
+ * projection failed. */
 static int nest_eval(const sh_pair_body *A, const sh_pair_body *B, int ca, double t, double p,
-                     int *cb, double *tb, double *pb, double *phi, double g[2], sh_pair_ws *w)
+                     int *cb, double *tb, double *pb, double *phi, double g[2], double *gn,
+                     sh_pair_ws *w)
 {
     wpt a;
     sh_pair_eval_world(A, ca, t, p, 1, &a, w->ew);
@@ -1101,6 +1104,8 @@ static int nest_eval(const sh_pair_body *A, const sh_pair_body *B, int ca, doubl
     matvec(B->R, r.normal, nw);
     g[0] = v3dot(nw, a.xt);
     g[1] = v3dot(nw, a.xp);
+    double E = v3dot(a.xt, a.xt), F = v3dot(a.xt, a.xp), G = v3dot(a.xp, a.xp), det = E * G - F * F;
+    *gn = det > 0 ? sqrt(fmax(0.0, (G * g[0] * g[0] - 2 * F * g[0] * g[1] + E * g[1] * g[1]) / det)) : -1;
     return 1;
 }
 
@@ -1116,22 +1121,17 @@ static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, i
                       double gtol, int *iters, sh_pair_ws *w)
 {
     int ca = s->ca, cb = s->cb;
-    double t = s->u[0], p = s->u[1], tb = s->u[2], pb = s->u[3], f, g[2];
+    double t = s->u[0], p = s->u[1], tb = s->u[2], pb = s->u[3], f, g[2], gn, gdummy;
     sh_pair_param_norm(&ca, &t, &p);
     sh_pair_param_norm(&cb, &tb, &pb);
-    if (!nest_eval(A, B, ca, t, p, &cb, &tb, &pb, &f, g, w))
+    if (!nest_eval(A, B, ca, t, p, &cb, &tb, &pb, &f, g, &gn, w))
         return 0;
     double delta = 0.05, h = 1e-6, ftol = fmax(A->radius, B->radius);
     int conv = 0, it;
     for (it = 1; it <= max_iter; it++) {
-        /* gradient in length units: |g| relative to the tangent lengths */
-        wpt a;
-        sh_pair_eval_world(A, ca, t, p, 1, &a, w->ew);
-        double E = v3dot(a.xt, a.xt), F = v3dot(a.xt, a.xp), G = v3dot(a.xp, a.xp);
-        double det = E * G - F * F;
-        if (!(det > 0))
+        /* gradient in length units (from the last evaluation at t, p) */
+        if (gn < 0)
             break;
-        double gn = sqrt(fmax(0.0, (G * g[0] * g[0] - 2 * F * g[0] * g[1] + E * g[1] * g[1]) / det));
         if (gn <= gtol) {
             conv = 1;
             break;
@@ -1139,15 +1139,15 @@ static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, i
         double H[4], gp[2], gm[2], fd;
         int c2 = cb;
         double t2 = tb, p2 = pb;
-        if (!nest_eval(A, B, ca, t + h, p, &c2, &t2, &p2, &fd, gp, w)) break;
+        if (!nest_eval(A, B, ca, t + h, p, &c2, &t2, &p2, &fd, gp, &gdummy, w)) break;
         c2 = cb; t2 = tb; p2 = pb;
-        if (!nest_eval(A, B, ca, t - h, p, &c2, &t2, &p2, &fd, gm, w)) break;
+        if (!nest_eval(A, B, ca, t - h, p, &c2, &t2, &p2, &fd, gm, &gdummy, w)) break;
         H[0] = (gp[0] - gm[0]) / (2 * h);
         H[1] = (gp[1] - gm[1]) / (2 * h);
         c2 = cb; t2 = tb; p2 = pb;
-        if (!nest_eval(A, B, ca, t, p + h, &c2, &t2, &p2, &fd, gp, w)) break;
+        if (!nest_eval(A, B, ca, t, p + h, &c2, &t2, &p2, &fd, gp, &gdummy, w)) break;
         c2 = cb; t2 = tb; p2 = pb;
-        if (!nest_eval(A, B, ca, t, p - h, &c2, &t2, &p2, &fd, gm, w)) break;
+        if (!nest_eval(A, B, ca, t, p - h, &c2, &t2, &p2, &fd, gm, &gdummy, w)) break;
         H[2] = (gp[0] - gm[0]) / (2 * h);
         H[3] = (gp[1] - gm[1]) / (2 * h);
         double Hs[4] = {H[0], 0.5 * (H[1] + H[2]), 0.5 * (H[1] + H[2]), H[3]}, d[2];
@@ -1164,14 +1164,15 @@ static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, i
         for (int ls = 0; ls < 20; ls++) {
             double sc = sn > delta ? delta / sn : 1.0;
             int ca3 = ca, cb3 = cb;
-            double t3 = t + sc * d[0], p3 = p + sc * d[1], tb3 = tb, pb3 = pb, f3, g3[2];
+            double t3 = t + sc * d[0], p3 = p + sc * d[1], tb3 = tb, pb3 = pb, f3, g3[2], gn3;
             /* the trial point in A's other chart when near a pole */
             sh_pair_param_norm(&ca3, &t3, &p3);
             /* accept a decrease, or no increase beyond the rounding of phi */
-            if (nest_eval(A, B, ca3, t3, p3, &cb3, &tb3, &pb3, &f3, g3, w) && f3 <= f + 1e-14 * ftol) {
+            if (nest_eval(A, B, ca3, t3, p3, &cb3, &tb3, &pb3, &f3, g3, &gn3, w) && f3 <= f + 1e-14 * ftol) {
                 double step = sc * sn;
                 ca = ca3; t = t3; p = p3; cb = cb3; tb = tb3; pb = pb3; f = f3;
                 g[0] = g3[0]; g[1] = g3[1];
+                gn = gn3;
                 if (sc == 1.0) delta = fmin(0.5, fmax(delta, 4 * step));
                 accepted = 1;
                 if (step < 1e-14) conv = 1;
@@ -1273,15 +1274,11 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
      * penetration next to it. */
     if (!c->converged || !(fabs(c->gap) < tnear))
         return;
-    double size = fmax(A->radius, B->radius), f, g[2];
+    double size = fmax(A->radius, B->radius), f, g[2], gn;
     int cb = c->chart_b;
     double tb = c->tb, pb = c->pb;
-    if (!nest_eval(A, B, c->chart_a, c->ta, c->pa, &cb, &tb, &pb, &f, g, w))
+    if (!nest_eval(A, B, c->chart_a, c->ta, c->pa, &cb, &tb, &pb, &f, g, &gn, w))
         return;
-    wpt a;
-    sh_pair_eval_world(A, c->chart_a, c->ta, c->pa, 1, &a, w->ew);
-    double E = v3dot(a.xt, a.xt), F = v3dot(a.xt, a.xp), G = v3dot(a.xp, a.xp), det = E * G - F * F;
-    double gn = det > 0 ? sqrt(fmax(0.0, (G * g[0] * g[0] - 2 * F * g[0] * g[1] + E * g[1] * g[1]) / det)) : 0;
     if (gn <= 1e-8 * size)
         return;
     nstate s1;
