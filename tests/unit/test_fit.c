@@ -279,9 +279,9 @@ static void test_mesh_fit(void)
     sh_shape_free(s);
 }
 
-/* The same mesh written as STL (float32), PLY and OBJ (%.17g), read by the
- * native readers, and the PLY also through the meshio helper (one Python
- * start; the bats tests run meshio on PLY, OBJ and VTK): the fits agree with
+/* The same mesh (9800 triangles) written as STL (float32), PLY and OBJ
+ * (%.17g), each read by the native reader and through the meshio helper
+ * (the bats tests also run meshio on VTK): the fits agree with
  * the in-memory fit to the files' precision (STL: float32 rounding, 6e-8
  * relative in positions -> 1e-6 in coefficients; PLY/OBJ: 1e-10).  Only the
  * coefficients are compared, so the diagnostics' distance grid is coarse. */
@@ -290,7 +290,7 @@ static void test_mesh_files(void)
     sh_shape *s = load(grains[2], 14);
     if (!s)
         return;
-    sh_mesh *m = grain_mesh(s, 40);
+    sh_mesh *m = grain_mesh(s, 70); /* 9800 triangles: the issue's ~1e4 faces */
     sh_status st;
     sh_mesh_clean(m, NULL, &st);
     sh_fit_opts o;
@@ -312,7 +312,8 @@ static void test_mesh_files(void)
         int rc = k == 0 ? sh_mesh_write_stl(path, m, &st) : k == 1 ? sh_mesh_write_ply(path, m, &st)
                                                               : sh_mesh_write_obj(path, m, &st);
         CHECK(rc == SH_OK, "%s", st.msg);
-        for (int native = 1; native >= (have_helper && k == 1 ? 0 : 1); native--) {
+        /* every format both natively and through the meshio helper */
+        for (int native = 1; native >= (have_helper ? 0 : 1); native--) {
             sh_mesh *r = NULL;
             sh_shape *f = NULL;
             rc = sh_mesh_read(path, native, NULL, helper, &r, &st);
