@@ -275,3 +275,55 @@ PY
     assert_failure 2
     assert_only_files box.vtu s.h5 p.tsv d.h5 t.h5
 }
+
+@test "sh-pack: size distributions (uniform, lognormal, sieve), uniform orientations, a cylinder region and a moving wall" {
+    g=$BATS_FILE_TMPDIR/g.h5
+    # uniform diameters in [0.8, 1.2] m: 40 draws, the mean's standard error
+    # is 0.4/sqrt(12)/sqrt(40) = 0.018, so |mean - 1| < 0.1 is > 5 sigma
+    run "$SH_BIN/sh-pack" -q "$g" --uniform 0.8,1.2 --box 20,20,20 -n 40 --seed 3 -o u.h5
+    assert_success
+    # lognormal, median 1 m, sigma 0.2, truncated to [0.6, 1.6]: 60 draws,
+    # standard error of mean(ln d) 0.2/sqrt(60) = 0.026, bar 0.13 (5 sigma)
+    run "$SH_BIN/sh-pack" -q "$g" --lognormal 1,0.2,0.6,1.6 --box 20,20,20 -n 60 --seed 3 -o l.h5
+    assert_success
+    # a sieve curve by mass between 0.2 and 0.8 mm in a cylinder of radius
+    # 10 mm and height 20 mm, in a box whose walls move down at 0.1 m/s
+    printf '0.0002 0\n0.0004 0.3\n0.0008 1.0\n' > sieve.tsv
+    run "$SH_BIN/sh-pack" -q "$g" --sieve sieve.tsv --cylinder 0.01,0.02 -n 400 \
+        --wall-box 0.03,0.03,0.03,0,0,0.015 --wall-velocity 0,0,-0.1 --seed 3 -o c.h5
+    assert_success
+    "$PYTHON" -c '
+import h5py, numpy as np, sys
+def esd(path):
+    with h5py.File(path, "r") as f:
+        b = f["bodies"]
+        e = np.array([f["shapes/%d/mass/esd" % s][()] for s in b["shape"][()]]).ravel()
+        return e * b["scale"][()], b["position"][()], f
+u, _, _ = esd("u.h5")
+assert u.min() >= 0.8 - 1e-12 and u.max() <= 1.2 + 1e-12 and abs(u.mean() - 1) < 0.1, u
+assert np.ptp(u) > 0.2, u
+l, _, _ = esd("l.h5")
+assert l.min() >= 0.6 - 1e-12 and l.max() <= 1.6 + 1e-12 and abs(np.log(l).mean()) < 0.13, l
+c, p, _ = esd("c.h5")
+assert c.min() >= 0.0002 - 1e-15 and c.max() <= 0.0008 + 1e-15, c
+# mass fraction passing 0.4 mm: the curve says 0.3; over 5 seeds of 400
+# grains it measured 0.24-0.31 (sd ~0.025, a ratio of sums dominated by
+# the few large grains), so 0.3 +- 0.1 is 4 sd
+w = c ** 3
+assert abs(w[c <= 0.0004].sum() / w.sum() - 0.3) < 0.1, w[c <= 0.0004].sum() / w.sum()
+# centres inside the cylinder (axis +z through the origin, bottom at z = 0)
+assert (np.hypot(p[:, 0], p[:, 1]) <= 0.01).all() and (p[:, 2] >= 0).all() and (p[:, 2] <= 0.02).all()
+with h5py.File("c.h5", "r") as f:
+    # --orient random (the default) is uniform on SO(3): for 400 Haar
+    # quaternions E[w^2] = 1/4 (sd of the mean 0.0125), and the rotated
+    # z axis is uniform on the sphere: E[z] = 0 (sd 0.029), E[z^2] = 1/3
+    # (sd 0.015); the bars are 5 sd
+    q = f["bodies/quaternion"][()]
+    w, x, y, z = q.T
+    zz = 1 - 2 * (x * x + y * y)      # z component of R e_z
+    assert abs((w * w).mean() - 0.25) < 0.0625 and abs(zz.mean()) < 0.15 and abs((zz * zz).mean() - 1 / 3) < 0.075, \
+        ((w * w).mean(), zz.mean(), (zz * zz).mean())
+    v, m = f["walls/velocity"][()], f["walls/motion"][()]
+    assert v.shape == (6, 3) and np.allclose(v, [0, 0, -0.1]) and (m == 2).all(), (v, m)
+'
+}
