@@ -199,7 +199,7 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
     int k = 0;
     for (int m = 0; m <= N; m++) {
         double a0[PACKW] = {0}, a1[PACKW] = {0}, a2[PACKW] = {0};
-        for (int n = m, j = LEG_PIDX(N, m, m); n <= N; n++, k++, j++) {
+        for (int n = m, j = LEG_PIDX(w->N, m, m); n <= N; n++, k++, j++) {
             const double *q = pack + PACKW * k;
             double p = P[j];
             for (int i = 0; i < PACKW; i++)
@@ -260,7 +260,7 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
         /* two accumulator sets (even/odd n) halve the FMA dependency chain */
         v4d c0 = z, s0 = z, c1 = z, s1 = z, c2 = z, s2 = z;
         v4d e0 = z, f0 = z, e1 = z, f1 = z, e2 = z, f2 = z;
-        int n = m, j = LEG_PIDX(N, m, m);
+        int n = m, j = LEG_PIDX(w->N, m, m);
 #ifdef __AVX__
         for (; n + 1 <= N; n += 2, k += 2, j += 2) {
             v4d qc = q[2 * k], qs = q[2 * k + 1], rc = q[2 * k + 2], rs = q[2 * k + 3];
@@ -311,9 +311,22 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
 
 #endif /* __AVX__ */
 
+/* a workspace below the shape's degree cannot hold its Legendre values:
+ * NaN output instead of reading past them */
+static void eval_nan(size_t n, sh_surf_point *out)
+{
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++)
+            out[i].x[c] = out[i].xt[c] = out[i].xp[c] = out[i].xtt[c] = out[i].xtp[c] = out[i].xpp[c] = NAN;
+}
+
 void sh_shape_eval(const sh_shape *s, int chart, double theta, double phi,
                    int order, sh_surf_point *out, sh_eval_ws *w)
 {
+    if (w->N < s->N) {
+        eval_nan(1, out);
+        return;
+    }
     const double *pack = s->pack[chart ? 1 : 0];
     switch (order) {
     case 0: eval_one(pack, s->N, w, theta, phi, 0, out); break;
@@ -429,18 +442,19 @@ eval_block(const double *restrict pack, int N, sh_eval_ws *w,
     for (int m = 0; m <= N; m++) {
         vL a0[6] = {z, z, z, z, z, z}, a1[6] = {z, z, z, z, z, z},
             a2[6] = {z, z, z, z, z, z};
-        for (int n = m; n <= N; n++, k++) {
+        /* the Legendre values are laid out for the workspace's degree */
+        for (int n = m, kp = LEG_IDX(w->N, m, m); n <= N; n++, k++, kp++) {
             const double *q = pack + PACKW * k;
-            vL p = P[k];
+            vL p = P[kp];
             a0[0] += q[0] * p; a0[1] += q[1] * p; a0[2] += q[2] * p;
             a0[3] += q[4] * p; a0[4] += q[5] * p; a0[5] += q[6] * p;
             if (order >= 1) {
-                vL d = dP[k];
+                vL d = dP[kp];
                 a1[0] += q[0] * d; a1[1] += q[1] * d; a1[2] += q[2] * d;
                 a1[3] += q[4] * d; a1[4] += q[5] * d; a1[5] += q[6] * d;
             }
             if (order >= 2) {
-                vL d = d2P[k];
+                vL d = d2P[kp];
                 a2[0] += q[0] * d; a2[1] += q[1] * d; a2[2] += q[2] * d;
                 a2[3] += q[4] * d; a2[4] += q[5] * d; a2[5] += q[6] * d;
             }
@@ -488,6 +502,10 @@ void sh_shape_eval_batch(const sh_shape *s, int chart, size_t n,
                          const double *theta, const double *phi, int order,
                          sh_surf_point *out, sh_eval_ws *w)
 {
+    if (w->N < s->N) {
+        eval_nan(n, out);
+        return;
+    }
     const double *pack = s->pack[chart ? 1 : 0];
     for (size_t i = 0; i < n; i += LANES) {
         int cnt = (n - i) < LANES ? (int)(n - i) : LANES;

@@ -90,7 +90,9 @@ void sh_eval_ws_free(sh_eval_ws *ws);       /* NULL is safe */
 
 /* Evaluate chart `chart` (0 or 1) at (theta, phi).  order 0: x only;
  * 1: and xt, xp; 2: and xtt, xtp, xpp.  Requires a prepared shape.
- * Pole-safe, allocation-free. */
+ * Pole-safe, allocation-free.  The workspace's degree must be at least the
+ * shape's (one workspace serves shapes of any lower degree); below it
+ * every output component is NaN. */
 void sh_shape_eval(const sh_shape *s, int chart, double theta, double phi,
                    int order, sh_surf_point *out, sh_eval_ws *ws);
 

@@ -117,6 +117,59 @@ static void test_fast_eval(void)
     check_fast_vs_slow(60);
 }
 
+/* One workspace serves every shape of its degree or lower (the header's
+ * contract; the simulator keeps one per thread at the scene's highest
+ * degree): a degree-10 shape evaluated with degree-15 and degree-60
+ * workspaces, single and batched, all orders, against its own-degree
+ * workspace.  The low-degree Legendre values come from the same
+ * recurrence steps whatever the workspace's degree, so the results agree
+ * to rounding (1e-13 of the O(1) surface; a wrong layout gives O(1)
+ * errors).  A workspace below the shape's degree yields NaN, not a read
+ * past its arrays. */
+static void test_workspace_degree(void)
+{
+    sh_shape *s = bumpy_sphere(10, 1.0, 0.2);
+    sh_status st;
+    CHECK(sh_shape_prepare(s, &st) == SH_OK, "prepare: %s", st.msg);
+    sh_eval_ws *w10 = sh_eval_ws_alloc(10), *w15 = sh_eval_ws_alloc(15), *w60 = sh_eval_ws_alloc(60),
+               *w5 = sh_eval_ws_alloc(5);
+    enum { NP = 37 };
+    double th[NP], ph[NP];
+    for (int i = 0; i < NP; i++) {
+        th[i] = i == 0 ? 0.0 : acos(1 - 2 * gsl_rng_uniform(rng));
+        ph[i] = 2 * M_PI * gsl_rng_uniform(rng);
+    }
+    double e = 0;
+    for (int order = 0; order <= 2; order++)
+        for (int chart = 0; chart < 2; chart++) {
+            sh_surf_point r[NP], b15[NP], b60[NP];
+            sh_shape_eval_batch(s, chart, NP, th, ph, order, r, w10);
+            sh_shape_eval_batch(s, chart, NP, th, ph, order, b15, w15);
+            sh_shape_eval_batch(s, chart, NP, th, ph, order, b60, w60);
+            for (int i = 0; i < NP; i++) {
+                sh_surf_point a, a15, a60;
+                sh_shape_eval(s, chart, th[i], ph[i], order, &a, w10);
+                sh_shape_eval(s, chart, th[i], ph[i], order, &a15, w15);
+                sh_shape_eval(s, chart, th[i], ph[i], order, &a60, w60);
+                e = fmax(e, maxdiff_point(&a, &a15, order));
+                e = fmax(e, maxdiff_point(&a, &a60, order));
+                e = fmax(e, maxdiff_point(&r[i], &b15[i], order));
+                e = fmax(e, maxdiff_point(&r[i], &b60[i], order));
+            }
+        }
+    CHECK(e <= 1e-13, "degree-10 shape with a larger workspace differs by %.3g", e);
+    sh_surf_point a, b[3];
+    sh_shape_eval(s, 0, 1.0, 2.0, 2, &a, w5);
+    sh_shape_eval_batch(s, 0, 3, th, ph, 2, b, w5);
+    CHECK(isnan(a.x[0]) && isnan(a.xpp[2]) && isnan(b[2].x[1]) && isnan(b[0].xtp[0]),
+          "a workspace below the shape's degree must give NaN");
+    sh_eval_ws_free(w5);
+    sh_eval_ws_free(w10);
+    sh_eval_ws_free(w15);
+    sh_eval_ws_free(w60);
+    sh_shape_free(s);
+}
+
 /* Chart 1 describes the same surface: x_1(t', p') = x_0(map(t', p')). */
 static void test_second_chart(void)
 {
@@ -297,6 +350,7 @@ int main(void)
     gsl_rng_set(rng, 777);
     RUN(test_sphere_coefficients);
     RUN(test_fast_eval);
+    RUN(test_workspace_degree);
     RUN(test_second_chart);
     RUN(test_pose_vs_paper_update);
     RUN(test_quaternions);
