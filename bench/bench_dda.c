@@ -20,9 +20,11 @@
  * Part 3, memory per grain and per contact (glibc mallinfo2 around the
  * allocation of model, state and workspace).
  *
- *   bench_dda [--full] [--part 1|2|3] [--size N]
+ *   bench_dda [--full] [--part 1|2|3] [--size N] [--variant V]
  *       --full: 1000 steps for every size and solver; --part: only one part;
- *       --size: in part 1 only that number of grains (10, 100, 1000, 10000)
+ *       --size: in part 1 only that number of grains (10, 100, 1000, 10000);
+ *       --variant: in part 1 only that variant (paper, pgs, pgs-one-sided,
+ *       apgd; the ratio column then needs the paper variant in the same run)
  */
 #include <malloc.h>
 #include <math.h>
@@ -162,8 +164,10 @@ static void run(sim *x, int steps, tally *t)
 int main(int argc, char **argv)
 {
     int full = 0, only = 0, only_n = 0;
+    const char *only_v = NULL;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--full")) full = 1;
+        else if (!strcmp(argv[i], "--variant") && i + 1 < argc) only_v = argv[++i];
         else if (!strcmp(argv[i], "--part") && i + 1 < argc) only = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--size") && i + 1 < argc) only_n = atoi(argv[++i]);
     }
@@ -216,6 +220,9 @@ int main(int argc, char **argv)
         int steps_paper = 0;
         for (int si = 0; si < 4; si++) {
             int solver = solvers[si], one_sided = si == 2;
+            static const char *vname[4] = {"paper", "pgs", "pgs-one-sided", "apgd"};
+            if (only_v && strcmp(only_v, vname[si]))
+                continue;
             int steps = n >= 10000 ? 100 : 1000;
             if (!full && n == 1000 && solver != SH_SOLVER_PGS) steps = 300;
             sim x;

@@ -309,6 +309,91 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
             ps->ssph[4 * sb + 3] = r * (1 + 1e-12);
         }
     }
+    /* per-block covering radii.  Each cell (and pole cap) is sampled on a
+     * (PCK+1)^2 grid; the distance to the nearest corner is 1-Lipschitz, so
+     * its maximum over the cell is at most the sampled maximum plus the
+     * largest distance of a point of a sub-cell to that sub-cell's nearest
+     * sample, bounded by 1.1 times half its longer diagonal (exact for a
+     * flat parallelogram; the 10 % covers the curvature of a sub-cell, a
+     * few times smaller than a cell).  A block's radius is the largest over
+     * the cells with a corner in it. */
+    {
+        enum { PCK = 4, PCS = (PCK + 1) * (PCK + 1) };
+        for (int b = 0; b < NBLK; b++)
+            ps->bcov[b] = 0;
+        for (int i = 0; i < PG - 1; i++) {
+            int nq = PG * PCS;
+            for (int j = 0; j < PG; j++)
+                for (int a = 0; a <= PCK; a++)
+                    for (int e = 0; e <= PCK; e++) {
+                        th[j * PCS + a * (PCK + 1) + e] = (i + 0.5 + (double)a / PCK) * PDT;
+                        ph[j * PCS + a * (PCK + 1) + e] = (j + (double)e / PCK) * PDP;
+                    }
+            sh_shape_eval_batch(s, 0, nq, th, ph, 0, sp, ew);
+            for (int j = 0; j < PG; j++) {
+                int cs[4] = {i * PG + j, i * PG + (j + 1) % PG, (i + 1) * PG + j,
+                             (i + 1) * PG + (j + 1) % PG};
+                const sh_surf_point *cp = sp + j * PCS;
+                double cm = 0, hd = 0;
+                for (int q = 0; q < PCS; q++) {
+                    double dm = INFINITY;
+                    for (int k = 0; k < 4; k++)
+                        dm = fmin(dm, v3dist(cp[q].x, ps->xv + 3 * cs[k]));
+                    cm = fmax(cm, dm);
+                    int a = q / (PCK + 1), e = q % (PCK + 1);
+                    if (a < PCK && e < PCK) {
+                        double d1 = v3dist(cp[q].x, cp[q + PCK + 2].x);
+                        double d2 = v3dist(cp[q + 1].x, cp[q + PCK + 1].x);
+                        hd = fmax(hd, 0.5 * fmax(d1, d2));
+                    }
+                }
+                cm += 1.1 * hd;
+                for (int k = 0; k < 4; k++) {
+                    int b = vertex_block(cs[k]);
+                    ps->bcov[b] = fmax(ps->bcov[b], cm);
+                }
+            }
+        }
+        /* pole caps: rings from the pole (a = 0) to the first (last) row's
+         * latitude, to the nearest of that row's vertices, all of which are
+         * in the first (last) row of blocks */
+        for (int pole = 0; pole < 2; pole++) {
+            enum { NE = 2 * PG };
+            int row = pole ? PG - 1 : 0, nq = 0;
+            for (int a = 0; a <= PCK; a++)
+                for (int e = 0; e <= NE; e++) {
+                    double t = (double)a / PCK * 0.5 * PDT;
+                    th[nq] = pole ? M_PI - t : t;
+                    ph[nq++] = e * (2.0 * M_PI / NE);
+                }
+            sh_shape_eval_batch(s, 0, nq, th, ph, 0, sp, ew);
+            double cm = 0, hd = 0;
+            for (int q = 0; q < nq; q++) {
+                double dm = INFINITY;
+                for (int j = 0; j < PG; j++)
+                    dm = fmin(dm, v3dist(sp[q].x, ps->xv + 3 * (row * PG + j)));
+                cm = fmax(cm, dm);
+                int a = q / (NE + 1), e = q % (NE + 1);
+                if (a < PCK && e < NE) {
+                    double d1 = v3dist(sp[q].x, sp[q + NE + 2].x);
+                    double d2 = v3dist(sp[q + 1].x, sp[q + NE + 1].x);
+                    hd = fmax(hd, 0.5 * fmax(d1, d2));
+                }
+            }
+            cm += 1.1 * hd;
+            for (int bj = 0; bj < 16; bj++) {
+                int b = (pole ? 15 : 0) * 16 + bj;
+                ps->bcov[b] = fmax(ps->bcov[b], cm);
+            }
+        }
+        for (int sb = 0; sb < 16; sb++)
+            ps->scov[sb] = 0;
+        for (int b = 0; b < NBLK; b++) {
+            int sb = (b / 16 / 4) * 4 + (b % 16) / 4;
+            ps->scov[sb] = fmax(ps->scov[sb], ps->bcov[b]);
+            ps->bcov_max = fmax(ps->bcov_max, ps->bcov[b]);
+        }
+    }
     /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
     for (int f = 0; f < 6; f++) {
         int a = f / 2, b = (a + 1) % 3, cc = (a + 2) % 3;
@@ -808,7 +893,42 @@ static int contact_cmp(const void *a, const void *b)
 /* Seeds from P's side against Q: signed tangent-plane distance of P's
  * candidate vertices to Q's nearest vertex, then each connected close
  * region's minimum and every local minimum.  Returns the number of seeds. */
-static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
+/* Nearest vertex of Q's block b to the Q-frame point x if closer than
+ * sqrt(*best): its id (and *best updated), else -1.  A vectorised pass
+ * finds whether the block holds a closer vertex; only then a scalar pass
+ * finds which (its distances are the decision: the first pass may differ
+ * from it in the last bit where the compiler contracts differently). */
+static inline int pair_block_nearest(const sh_pair_shape *qs, int b, double x0, double x1, double x2,
+                                     double *best)
+{
+    int q0 = qs->bstart[b], n = qs->bstart[b + 1] - q0;
+    const double *X = qs->bx + q0, *Y = qs->by + q0, *Z = qs->bz + q0;
+    double mn = *best;
+#pragma omp simd reduction(min : mn)
+    for (int u = 0; u < n; u++) {
+        double fx = X[u] - x0, fy = Y[u] - x1, fz = Z[u] - x2;
+        double d = fx * fx + fy * fy + fz * fz;
+        mn = d < mn ? d : mn;
+    }
+    if (!(mn < *best))
+        return -1;
+    int iu = -1;
+    double bd = *best;
+    for (int u = 0; u < n; u++) {
+        double fx = X[u] - x0, fy = Y[u] - x1, fz = Z[u] - x2;
+        double d = fx * fx + fy * fy + fz * fz;
+        if (d < bd) {
+            bd = d;
+            iu = u;
+        }
+    }
+    if (iu < 0)
+        return -1;
+    *best = bd;
+    return qs->bid[q0 + iu];
+}
+
+static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, double d0,
                       sh_pair_ws *w, seed *sd, int maxsd)
 {
     unsigned gen = next_gen(w);
@@ -833,7 +953,10 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
 #define XQ(x, y) do { y[0] = M[0] * x[0] + M[1] * x[1] + M[2] * x[2] + t[0]; \
         y[1] = M[3] * x[0] + M[4] * x[1] + M[5] * x[2] + t[1]; \
         y[2] = M[6] * x[0] + M[7] * x[1] + M[8] * x[2] + t[2]; } while (0)
-    double rb = rho * iq; /* search radius, Q body units */
+    /* search radius, Q body units: d0 plus the two blocks' covering radii
+     * (a vertex within bcov of a contact point with gap < d0 has a vertex of
+     * the other body within this distance) */
+    double rd = d0 * iq;
     /* super-block pairs (4 x 4 blocks each) by their bounding spheres */
     double scq[4 * 16];
     for (int sp = 0; sp < 16; sp++) {
@@ -846,7 +969,8 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
         int sq_ok[16], nsq = 0;
         for (int sq = 0; sq < 16; sq++) {
             const double *c = qs->ssph + 4 * sq;
-            double dx = c[0] - cs[0], dy = c[1] - cs[1], dz = c[2] - cs[2], r = rb + cs[3] + c[3];
+            double dx = c[0] - cs[0], dy = c[1] - cs[1], dz = c[2] - cs[2];
+            double r = rd + k * pps->scov[sp] + qs->scov[sq] + cs[3] + c[3];
             if (dx * dx + dy * dy + dz * dz <= r * r)
                 sq_ok[nsq++] = sq;
         }
@@ -854,65 +978,76 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho,
             continue;
         for (int pbk = 0; pbk < 16; pbk++) {
             int pb = (4 * (sp / 4) + pbk / 4) * 16 + 4 * (sp % 4) + pbk % 4;
-            double cb[3], rp = k * pps->bsph[4 * pb + 3];
+            double cb[3], rp = k * pps->bsph[4 * pb + 3], rbp = rd + k * pps->bcov[pb], qcm = 0;
             XQ((pps->bsph + 4 * pb), cb);
             /* Q blocks within rho of this block (sphere bound), sorted */
             int ns = 0;
             for (int qq = 0; qq < nsq; qq++) {
                 int sq = sq_ok[qq];
                 const double *c = qs->ssph + 4 * sq;
-                double dx = c[0] - cb[0], dy = c[1] - cb[1], dz = c[2] - cb[2], r = rb + rp + c[3];
+                double dx = c[0] - cb[0], dy = c[1] - cb[1], dz = c[2] - cb[2];
+                double r = rbp + qs->scov[sq] + rp + c[3];
                 if (dx * dx + dy * dy + dz * dz > r * r)
                     continue;
                 for (int qbk = 0; qbk < 16; qbk++) {
                     int b = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
                     const double *cc = qs->bsph + 4 * b;
                     double ex = cc[0] - cb[0], ey = cc[1] - cb[1], ez = cc[2] - cb[2];
-                    double d2 = ex * ex + ey * ey + ez * ez, rr = rb + rp + cc[3];
+                    double d2 = ex * ex + ey * ey + ez * ez, rr = rbp + qs->bcov[b] + rp + cc[3];
                     if (d2 > rr * rr)
                         continue;
                     w->qsel[ns++] = b;
+                    qcm = fmax(qcm, qs->bcov[b]);
                 }
             }
         if (!ns)
             continue;
         int hint = -1;
+        /* the selected Q blocks' spheres as arrays (one vector pass per
+         * vertex tests them all) */
+        double *scx = w->qsx, *scy = w->qsx + NBLK, *scz = w->qsx + 2 * NBLK, *scr = w->qsx + 3 * NBLK;
+        for (int q = 0; q < ns; q++) {
+            const double *c = qs->bsph + 4 * w->qsel[q];
+            scx[q] = c[0];
+            scy[q] = c[1];
+            scz[q] = c[2];
+            scr[q] = c[3];
+        }
         for (int pi = pps->bstart[pb]; pi < pps->bstart[pb + 1]; pi++) {
-            int bh = hint;
             int v = pps->bid[pi];
             double xb[3];
             XQ((pps->xv + 3 * v), xb);
-            double best = rb * rb, sb = rb;
-            int bv = -1;
+            double rb = rbp + qcm, best = rb * rb, sb = rb, x0 = xb[0], x1 = xb[1], x2 = xb[2];
+            int bv = -1, bh = hint;
             /* the previous vertex's block first (neighbouring vertices have
-             * neighbouring feet): a tight bound early, then the rest */
-            for (int q = -1; q < ns; q++) {
-                int b = q < 0 ? hint : w->qsel[q];
-                if (b < 0 || (q >= 0 && b == hint))
+             * neighbouring feet): a tight bound early, then every selected
+             * block whose sphere reaches within that bound */
+            if (hint >= 0) {
+                int u = pair_block_nearest(qs, hint, x0, x1, x2, &best);
+                if (u >= 0) {
+                    bv = u;
+                    bh = hint;
+                    sb = sqrt(best);
+                }
+            }
+            unsigned char *mk = w->qmask;
+#pragma omp simd
+            for (int q = 0; q < ns; q++) {
+                double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
+                mk[q] = ex * ex + ey * ey + ez * ez < r * r;
+            }
+            for (int q = 0; q < ns; q++) {
+                int b = w->qsel[q];
+                if (!mk[q] || b == hint)
                     continue;
-                const double *c = qs->bsph + 4 * b;
-                double ex = c[0] - xb[0], ey = c[1] - xb[1], ez = c[2] - xb[2], r = sb + c[3];
+                double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
                 if (ex * ex + ey * ey + ez * ez >= r * r)
                     continue;
-                int q0 = qs->bstart[b], q1 = qs->bstart[b + 1];
-                const double *X = qs->bx, *Y = qs->by, *Z = qs->bz;
-                double mn = best;
-                for (int u = q0; u < q1; u++) {
-                    double fx = X[u] - xb[0], fy = Y[u] - xb[1], fz = Z[u] - xb[2];
-                    double e = fx * fx + fy * fy + fz * fz;
-                    mn = e < mn ? e : mn;
-                }
-                if (mn < best) {
-                    for (int u = q0; u < q1; u++) {
-                        double fx = X[u] - xb[0], fy = Y[u] - xb[1], fz = Z[u] - xb[2];
-                        if (fx * fx + fy * fy + fz * fz == mn) {
-                            bv = qs->bid[u];
-                            break;
-                        }
-                    }
-                    best = mn;
-                    sb = sqrt(mn);
+                int u = pair_block_nearest(qs, b, x0, x1, x2, &best);
+                if (u >= 0) {
+                    bv = u;
                     bh = b;
+                    sb = sqrt(best);
                 }
             }
             hint = bh;
@@ -1320,7 +1455,7 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
     int nres = 0, noverlap = 0;
     for (int side = 0; side < (o->both_sides ? 2 : 1); side++) {
         const sh_pair_body *P = side ? B : A, *Q = side ? A : B;
-        int ns = side_seeds(P, Q, rho, w, sd, MAXSEED);
+        int ns = side_seeds(P, Q, rho, fmax(o->d_contact, o->max_pen), w, sd, MAXSEED);
         for (int k = 0; k < ns && nres < MAXRES; k++) {
             nstate s;
             s.ca = s.cb = 0;

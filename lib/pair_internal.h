@@ -39,6 +39,10 @@ struct sh_pair_shape {
      * the block-ordered arrays bx, by, bz (positions) and bid (vertex ids) */
     double bsph[4 * NBLK];
     double ssph[4 * 16];    /* super-blocks of 4 x 4 blocks: centre + radius */
+    /* per-block covering radius: every surface point of a cell (or pole
+     * cap) with a corner in the block is within bcov of a corner; scov the
+     * largest of a super-block's, bcov_max the largest of all */
+    double bcov[NBLK], scov[16], bcov_max;
     int bstart[NBLK + 1];
     double *bx, *by, *bz;
     int *bid;
@@ -65,6 +69,8 @@ struct sh_pair_ws {
     int qblk[NBLK], qsel[NBLK];
     double qlb[NBLK];
     int cia[CNV], cib[CNV], cnb[CNV], cslot[CNV];
+    double qsx[4 * NBLK];   /* selected Q blocks' spheres: x, y, z, r rows */
+    unsigned char qmask[NBLK];
 };
 
 /* world-frame surface point */
@@ -137,6 +143,13 @@ static inline void vertex_param(int v, double *t, double *p)
 {
     *t = (v / PG + 0.5) * PDT;
     *p = (v % PG) * PDP;
+}
+
+/* block of vertex v (rows and columns 60..64 are in the last patches) */
+static inline int vertex_block(int v)
+{
+    int bi = v / PG / 4, bj = v % PG / 4;
+    return (bi > 15 ? 15 : bi) * 16 + (bj > 15 ? 15 : bj);
 }
 
 /* Grid neighbour of vertex (i, j) displaced by (di, dj), across the poles

@@ -23,6 +23,7 @@
 #include "shdda/pair.h"
 #include "check.h"
 #include "../../bench/pair_ref.h"
+#include "../../lib/pair_internal.h"  /* white box: the per-block covering radii */
 
 static gsl_rng *rng;
 
@@ -370,6 +371,105 @@ static void test_dense_pile_cases(void)
         pref_free_grain(&g[i]);
 }
 
+/* A scene may hold shapes of several degrees, with one workspace at the
+ * highest (the simulator's and sh-pack's): pairs of a degree-10 and a
+ * degree-14 grain through a degree-15 workspace, against the brute-force
+ * reference, with the same bars as test_pairs_vs_bruteforce.  Before the
+ * evaluation read the Legendre values in the workspace's layout, such
+ * pairs saw garbage surfaces (O(size) errors). */
+static void test_mixed_degrees(void)
+{
+    pref_grain g[2];
+    g[0] = G[0];
+    int ok = pref_load_grain(SAMPLE_OTTAWA("20066"), 14, &g[1]);
+    CHECK(ok, "load degree-14 grain");
+    if (!ok)
+        return;
+    CHECK(g[0].s->N != g[1].s->N, "degrees %d and %d should differ", g[0].s->N, g[1].s->N);
+    pref_opts po;
+    pref_opts_default(&po);
+    po.verbose = 1;
+    po.gap_tol = 1e-9;
+    pref_stats st;
+    CHECK(pref_check(g, 2, 24, rng, &po, &st) == 0, "pref_check: cannot allocate workspaces");
+    CHECK(st.pairs == 24 && st.nclosest_lost == 0 && st.nsign == 0 && st.nstatus == 0, "pairs %d, closest lost %d, sign %d, status %d",
+          st.pairs, st.nclosest_lost, st.nsign, st.nstatus);
+    CHECK(st.emax_closest <= 1e-9 && st.emax_contact <= 1e-9, "gap errors closest %.3g, contacts %.3g", st.emax_closest,
+          st.emax_contact);
+    CHECK(st.nfalse == 0 && st.nunconv == 0, "%d false, %d unconverged", st.nfalse, st.nunconv);
+    CHECK(st.nmiss <= st.nref / 100, "%d of %d reference contacts missed", st.nmiss, st.nref);
+    printf("#   degree %d with degree %d, one degree-15 workspace: %d pairs, %d reference contacts, %d missed, "
+           "max |gap error| %.2e\n", g[0].s->N, g[1].s->N, st.pairs, st.nref, st.nmiss, fmax(st.emax_closest, st.emax_contact));
+    pref_free_grain(&g[1]);
+}
+
+/* The candidate phase's search radius rests on the per-block covering
+ * radii: every surface point of a grid cell is within bcov[b] of the
+ * cell's nearest corner, for each block b holding a corner (pole caps: of
+ * the first or last row of vertices, for every block of the first or last
+ * block row).  bcov is a 5 x 5 sampling of each cell plus a Lipschitz
+ * allowance for the points between samples (lib/pair.c), so the bound must
+ * hold at every random point (ratio <= 1); it must also be tight enough to
+ * pay (ratio above 0.7 somewhere: the allowance adds about a quarter of a
+ * cell's radius, so the measured ratio sits near 0.8).  Degree 10 and 14
+ * grains, 50,000 points each, a third of them in the pole caps. */
+static void test_block_cover(void)
+{
+    pref_grain g14[2];
+    int ok14 = pref_load_grain(SAMPLE_OTTAWA("20001"), 14, &g14[0]) &&
+               pref_load_grain(SAMPLE_OTTAWA("20066"), 14, &g14[1]);
+    CHECK(ok14, "load degree-14 grains");
+    if (!ok14)
+        return;
+    sh_eval_ws *ew = sh_eval_ws_alloc(15);
+    double worst = 0, worst_all = 0;
+    for (int gi = 0; gi < ngrain + 2; gi++) {
+        const sh_shape *s = gi < ngrain ? G[gi].s : g14[gi - ngrain].s;
+        const sh_pair_shape *ps = gi < ngrain ? G[gi].ps : g14[gi - ngrain].ps;
+        double gw = 0;
+        for (int b = 0; b < NBLK; b++)
+            CHECK(ps->bcov[b] > 0, "grain %d block %d: bcov %g", gi, b, ps->bcov[b]);
+        printf("#   grain %d: largest block covering radius / cover %.3f\n", gi, ps->bcov_max / ps->cover);
+        for (int q = 0; q < 50000; q++) {
+            double t, p = 2 * M_PI * gsl_rng_uniform(rng);
+            if (q % 3 == 0) {
+                t = 0.5 * PDT * gsl_rng_uniform(rng);
+                if (q % 2)
+                    t = M_PI - t;
+            } else
+                t = 0.5 * PDT + (M_PI - PDT) * gsl_rng_uniform(rng);
+            sh_surf_point sp;
+            sh_shape_eval(s, 0, t, p, 0, &sp, ew);
+            double dm = INFINITY, bound = INFINITY;
+            if (t < 0.5 * PDT || t >= M_PI - 0.5 * PDT) {
+                int row = t < 0.5 * PDT ? 0 : PG - 1;
+                for (int j = 0; j < PG; j++)
+                    dm = fmin(dm, v3dist(sp.x, ps->xv + 3 * (row * PG + j)));
+                for (int bj = 0; bj < 16; bj++)
+                    bound = fmin(bound, ps->bcov[(row ? 15 : 0) * 16 + bj]);
+            } else {
+                int i = (int)floor(t / PDT - 0.5), j = (int)floor(p / PDP) % PG;
+                if (i > PG - 2)
+                    i = PG - 2;
+                int cs[4] = {i * PG + j, i * PG + (j + 1) % PG, (i + 1) * PG + j, (i + 1) * PG + (j + 1) % PG};
+                for (int k = 0; k < 4; k++) {
+                    dm = fmin(dm, v3dist(sp.x, ps->xv + 3 * cs[k]));
+                    bound = fmin(bound, ps->bcov[vertex_block(cs[k])]);
+                }
+            }
+            gw = fmax(gw, dm / bound);
+        }
+        CHECK(gw <= 1.0, "grain %d: a surface point %.3f x its block covering radius from the nearest corner", gi, gw);
+        worst = fmax(worst, gw);
+        worst_all = fmax(worst_all, gw);
+    }
+    CHECK(worst > 0.7, "block covering radii not tight: largest ratio %.3f", worst);
+    printf("#   largest (distance to nearest corner) / (block covering radius): %.3f\n", worst_all);
+    sh_eval_ws_free(ew);
+    for (int i = 0; i < 2; i++)
+        pref_free_grain(&g14[i]);
+}
+
 int main(void)
 {
     sh_init();
@@ -391,6 +491,8 @@ int main(void)
     RUN(test_cached);
     RUN(test_bad_input);
     RUN(test_dense_pile_cases);
+    RUN(test_block_cover);
+    RUN(test_mixed_degrees);
     for (int i = 0; i < ngrain; i++)
         pref_free_grain(&G[i]);
     gsl_rng_free(rng);
