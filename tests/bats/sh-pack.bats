@@ -327,3 +327,40 @@ with h5py.File("c.h5", "r") as f:
     assert v.shape == (6, 3) and np.allclose(v, [0, 0, -0.1]) and (m == 2).all(), (v, m)
 '
 }
+
+@test "sh-pack --lattice --jitter: each centre within the jitter of its lattice node, spread as a uniform draw" {
+    g=$BATS_FILE_TMPDIR/g.h5
+    # 125 grains of 0.2 m on a lattice in a 30 m box (6 nodes per axis, about
+    # 6 m apart): far apart, so a grain off the box faces takes its first
+    # try (grains on a face may be retried and nudged inwards: not checked)
+    run "$SH_BIN/sh-pack" -q "$g" --esd 0.2 --box 30,30,30 --lattice -n 125 --seed 5 -o j0.h5
+    assert_success
+    run "$SH_BIN/sh-pack" -q "$g" --esd 0.2 --box 30,30,30 --lattice -n 125 --jitter 0.3 --seed 5 -o j3.h5
+    assert_success
+    "$PYTHON" -c '
+import h5py, numpy as np
+p0 = h5py.File("j0.h5", "r")["bodies/position"][()]
+p3 = h5py.File("j3.h5", "r")["bodies/position"][()]
+assert p0.shape == p3.shape == (125, 3), (p0.shape, p3.shape)
+inner = (np.abs(p0) < 12).all(axis=1)      # off the faces at +-14.9 m
+assert inner.sum() >= 30, inner.sum()
+# without jitter the inner centres are lattice nodes: equal steps per axis
+sp = []
+for d in range(3):
+    v = np.unique(np.round(p0[inner, d], 9))
+    assert len(v) >= 2 and np.allclose(np.diff(v), np.diff(v)[0]), v
+    sp.append(np.diff(v)[0])
+a = min(sp)
+# with jitter 0.3: per axis uniform in +-0.3 a about the node
+e = (p3 - p0)[inner]
+assert np.abs(e).max() <= 0.3 * a + 1e-9, (np.abs(e).max(), a)
+# n = 3 x (>= 30) uniform draws on [-0.3 a, 0.3 a]: sd 0.3 a / sqrt(3); the
+# sample sd has a relative sd of sqrt(0.8 / (4 n)) <= 4.7 %, so +-25 % is
+# more than 5 sd; the mean has sd <= 0.019 a, bar 0.1 a (5 sd)
+s0 = 0.3 * a / np.sqrt(3)
+assert abs(e.std() / s0 - 1) < 0.25 and abs(e.mean()) < 0.1 * a, (e.std(), s0, e.mean(), a)
+'
+    run "$SH_BIN/sh-pack" -q "$g" --esd 0.2 --box 30,30,30 --lattice -n 27 --jitter 0.6 -o bad.h5
+    assert_failure
+    [ ! -e bad.h5 ]
+}
