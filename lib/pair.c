@@ -1468,6 +1468,26 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
                 s.u[1] = sd[k].p;
                 vertex_param(sd[k].nb, &s.u[2], &s.u[3]);
             }
+            if (side && nres) {
+                /* B's side re-seeds almost every contact A's side found
+                 * (97 % of its Newton runs ended on a duplicate in the
+                 * 1000-grain drop): skip a seed whose two vertices both lie
+                 * within 0.3 (cover_A + cover_B) of a contact's points, i.e.
+                 * in its cell.  Minima that close are the narrow-basin case
+                 * neither side resolves; the 1000-pair brute-force check
+                 * finds the same contacts with and without the skip, and the
+                 * drop's largest overlap is unchanged (a skip radius of
+                 * 1.0 (cover_A + cover_B) lost contacts: 3x the overlap). */
+                double xa[3], xb[3];
+                body_to_world(A, A->ps->xv + 3 * sd[k].nb, xa);
+                body_to_world(B, B->ps->xv + 3 * sd[k].v, xb);
+                int near = 0;
+                for (int r = 0; r < nres && !near; r++)
+                    near = res[r].converged && v3dist(xa, res[r].a) <= 0.3 * tnear &&
+                           v3dist(xb, res[r].b) <= 0.3 * tnear;
+                if (near)
+                    continue;
+            }
             sh_pair_contact c;
             solve_seed(A, B, &s, sd[k].val, tnear, o, &c, w);
             int dup = 0;
