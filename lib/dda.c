@@ -620,13 +620,15 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
             o.max_pen = fmax(o.max_pen, 10 * m->d_overlap);
             o.both_sides = m->both_sides;
             int n = 0, rc;
-            if (b >= 0 && w->pc_slot[k] >= 0) {
-                /* warm start: refine last steps' contacts unless the pair
-                 * moved by more than the margin since its full search */
-                double margin = fmax(4.0 * rel, 0.25 * o.d_contact);
-                rc = sh_pair_contacts_cached(&w->pb[a], &w->pb[b], &o, margin, &w->pc_new[w->pc_slot[k]].cache,
-                                             DDA_PER_PAIR, buf, &n, NULL, w->pws[t], NULL);
-            } else if (b >= 0) {
+            /* the full search every step, at this step's d_contact.  The
+             * warm-started sh_pair_contacts_cached is not used: its margin
+             * follows the step's motion, so it never hit and only widened
+             * the search by 2 margins (1000 grains x 1000 steps: 38.7 s
+             * with it, 32 s without, same contacts and overlaps; refining
+             * stored contacts without a search misses minima born between
+             * searches, docs/DDA.md).  The pair-cache slots stay in the
+             * state (checkpoint format) but are no longer filled. */
+            if (b >= 0) {
                 rc = sh_pair_contacts(&w->pb[a], &w->pb[b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);
             } else {
                 rc = sh_wall_contacts(&w->pb[a], &w->pw[-1 - b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);

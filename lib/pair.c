@@ -141,6 +141,27 @@ void sh_pair_param_norm(int *chart, double *t, double *p)
     *p = pp;
 }
 
+/* Covering radius of a surface patch sampled on an na x ne grid (row
+ * major): the largest sample distance to the nearest of the nc corners
+ * cid (vertices xv), plus the allowance for the points between samples
+ * (the distance is 1-Lipschitz; every point of a sub-cell is within 1.1 x
+ * half its longer diagonal of one of its samples). */
+static double sampled_cover(const sh_surf_point *sp, int na, int ne, const double *xv, const int *cid, int nc)
+{
+    double cm = 0, hd = 0;
+    for (int q = 0; q < na * ne; q++) {
+        double dm = INFINITY;
+        for (int k = 0; k < nc; k++)
+            dm = fmin(dm, v3dist(sp[q].x, xv + 3 * cid[k]));
+        cm = fmax(cm, dm);
+        if (q / ne < na - 1 && q % ne < ne - 1) {
+            double d1 = v3dist(sp[q].x, sp[q + ne + 1].x), d2 = v3dist(sp[q + 1].x, sp[q + ne].x);
+            hd = fmax(hd, 0.5 * fmax(d1, d2));
+        }
+    }
+    return cm + 1.1 * hd;
+}
+
 /* ---- per-shape data -----------------------------------------------------*/
 sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
 {
@@ -333,21 +354,7 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
             for (int j = 0; j < PG; j++) {
                 int cs[4] = {i * PG + j, i * PG + (j + 1) % PG, (i + 1) * PG + j,
                              (i + 1) * PG + (j + 1) % PG};
-                const sh_surf_point *cp = sp + j * PCS;
-                double cm = 0, hd = 0;
-                for (int q = 0; q < PCS; q++) {
-                    double dm = INFINITY;
-                    for (int k = 0; k < 4; k++)
-                        dm = fmin(dm, v3dist(cp[q].x, ps->xv + 3 * cs[k]));
-                    cm = fmax(cm, dm);
-                    int a = q / (PCK + 1), e = q % (PCK + 1);
-                    if (a < PCK && e < PCK) {
-                        double d1 = v3dist(cp[q].x, cp[q + PCK + 2].x);
-                        double d2 = v3dist(cp[q + 1].x, cp[q + PCK + 1].x);
-                        hd = fmax(hd, 0.5 * fmax(d1, d2));
-                    }
-                }
-                cm += 1.1 * hd;
+                double cm = sampled_cover(sp + j * PCS, PCK + 1, PCK + 1, ps->xv, cs, 4);
                 for (int k = 0; k < 4; k++) {
                     int b = vertex_block(cs[k]);
                     ps->bcov[b] = fmax(ps->bcov[b], cm);
@@ -367,20 +374,10 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
                     ph[nq++] = e * (2.0 * M_PI / NE);
                 }
             sh_shape_eval_batch(s, 0, nq, th, ph, 0, sp, ew);
-            double cm = 0, hd = 0;
-            for (int q = 0; q < nq; q++) {
-                double dm = INFINITY;
-                for (int j = 0; j < PG; j++)
-                    dm = fmin(dm, v3dist(sp[q].x, ps->xv + 3 * (row * PG + j)));
-                cm = fmax(cm, dm);
-                int a = q / (NE + 1), e = q % (NE + 1);
-                if (a < PCK && e < NE) {
-                    double d1 = v3dist(sp[q].x, sp[q + NE + 2].x);
-                    double d2 = v3dist(sp[q + 1].x, sp[q + NE + 1].x);
-                    hd = fmax(hd, 0.5 * fmax(d1, d2));
-                }
-            }
-            cm += 1.1 * hd;
+            int rid[PG];
+            for (int j = 0; j < PG; j++)
+                rid[j] = row * PG + j;
+            double cm = sampled_cover(sp, PCK + 1, NE + 1, ps->xv, rid, PG);
             for (int bj = 0; bj < 16; bj++) {
                 int b = (pole ? 15 : 0) * 16 + bj;
                 ps->bcov[b] = fmax(ps->bcov[b], cm);
