@@ -582,8 +582,8 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     }
     int T = w->nthreads;
     int fail = 0;
-    /* dynamic schedule (full searches cost 100x a warm-started refinement,
-     * so a static split leaves a thread idle); each pair's contacts land
+    /* dynamic schedule (a pair in contact costs far more than one found
+     * apart, so a static split leaves a thread idle); each pair's contacts land
      * contiguously in its thread's buffer, and are merged below in pair
      * order: the contact list is the same at any thread count and schedule.
      * Few pairs: one thread (a parallel region costs more than they do). */
