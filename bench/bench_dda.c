@@ -346,13 +346,17 @@ int main(int argc, char **argv)
         struct mallinfo2 a2 = mallinfo2();
         sh_dda_ws *w = sh_dda_ws_alloc(m);
         struct mallinfo2 a3 = mallinfo2();
-        size_t mb = a1.uordblks - a0.uordblks, sb = a2.uordblks - a1.uordblks, wb = a3.uordblks - a2.uordblks;
+        /* heap in use plus mmap()ed blocks (glibc serves large callocs by
+         * mmap, which uordblks alone does not count) */
+#define INUSE(x) ((x).uordblks + (x).hblkhd)
+        size_t mb = INUSE(a1) - INUSE(a0), sb = INUSE(a2) - INUSE(a1), wb = INUSE(a3) - INUSE(a2);
+#undef INUSE
         size_t per_contact = sizeof(dda_contact) * (1 + (size_t)threads) + sizeof(dda_cache) + 46 * sizeof(double);
         printf("\n## DDA memory (%d grains, 8 shapes, capacity %d contacts = 64 per grain, %d threads)\n\n", n,
                m->max_contacts, threads);
         printf("| part | bytes (measured, mallinfo2) | per grain |\n|---|---|---|\n");
         printf("| model (incl. 8 shapes and their contact data) | %zu | %.0f |\n", mb, (double)mb / n);
-        printf("| state (poses, velocities, warm-start caches) | %zu | %.0f |\n", sb, (double)sb / n);
+        printf("| state (poses, velocities, warm-start force cache) | %zu | %.0f |\n", sb, (double)sb / n);
         printf("| workspace (contact buffers, solver, narrow phase) | %zu | %.0f |\n", wb, (double)wb / n);
         printf("\nPer contact of capacity: %zu B (contact record %zu B × (1 + %d thread buffers), warm-start "
                "cache %zu B, solver arrays 46 doubles); the contact capacity accounts for %.0f %% of the "

@@ -82,10 +82,9 @@ struct sh_dda_ws {
     dda_contact **tbuf;         /* per thread contact buffers */
     int *tcount, tcap;
     sh_pair_contact *pbuf;      /* per thread scratch, DDA_PER_PAIR each */
-    dda_pair_cache *pc_new;     /* this step's pair caches (state->cap_pc) */
-    int *pc_slot;               /* per candidate pair: slot in pc_new or -1 */
     int *pthread, *pstart, *pcount; /* per candidate pair: thread, first
-                                   index and number of its contacts */
+                                   index and number of its contacts (one
+                                   allocation, at pthread) */
     int nc;
     dda_contact *c;
     ccp_ws *solver;
@@ -207,10 +206,8 @@ sh_dda_ws *sh_dda_ws_alloc(const sh_dda_model *m)
     w->tcap = m->max_contacts;
     w->pbuf = calloc((size_t)w->nthreads * DDA_PER_PAIR, sizeof *w->pbuf);
     w->c = calloc(m->max_contacts, sizeof *w->c);
-    int cap_pc = m->pair_cache ? 8 * m->nb + 64 : 0;
-    w->pc_new = cap_pc ? calloc(cap_pc, sizeof *w->pc_new) : NULL;
-    w->pc_slot = calloc(4 * (size_t)w->cap_pairs, sizeof(int));
-    if ((cap_pc && !w->pc_new) || !w->pc_slot) {
+    w->pthread = calloc(3 * (size_t)w->cap_pairs, sizeof(int));
+    if (!w->pthread) {
         free(w->c);
         w->c = NULL;
     }
@@ -237,7 +234,6 @@ sh_dda_ws *sh_dda_ws_alloc(const sh_dda_model *m)
     w->box = w->Iw + 9 * (size_t)nb;
     w->vv = w->box + 6 * (size_t)nb;
     w->pairs = w->order + nb;
-    w->pthread = w->pc_slot + w->cap_pairs;
     w->pstart = w->pthread + w->cap_pairs;
     w->pcount = w->pstart + w->cap_pairs;
     return w;
@@ -260,8 +256,7 @@ void sh_dda_ws_free(sh_dda_ws *w)
     free(w->ddf);
     free(w->order);
     free(w->c);
-    free(w->pc_new);
-    free(w->pc_slot);
+    free(w->pthread);
     ccp_ws_free(w->solver);
     free(w->wvel);
     free(w);
@@ -557,29 +552,9 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
         return sh_status_set(st, SH_ERANGE, "step %ld: more than %d candidate pairs", s->step, w->cap_pairs);
     w->npairs = np;
 
-    /* 3. narrow phase, static partition over threads.  Body pairs get a slot
-     * in this step's pair caches (in pair order, so the same at any thread
-     * count), initialised from last step's cache of the same pair. */
-    int npc_new = 0;
-    {
-        int j = 0;
-        for (int k = 0; k < np; k++) {
-            w->pc_slot[k] = -1;
-            int a = w->pairs[2 * k], b = w->pairs[2 * k + 1];
-            if (b < 0 || npc_new >= s->cap_pc)
-                continue;
-            dda_pair_cache *e = &w->pc_new[npc_new];
-            e->a = a;
-            e->b = b;
-            while (j < s->npc && (s->pc[j].a < a || (s->pc[j].a == a && s->pc[j].b < b)))
-                j++;
-            if (j < s->npc && s->pc[j].a == a && s->pc[j].b == b)
-                e->cache = s->pc[j].cache;
-            else
-                sh_pair_cache_reset(&e->cache);
-            w->pc_slot[k] = npc_new++;
-        }
-    }
+    /* 3. narrow phase over the candidate pairs (dynamic schedule below):
+     * the full search for every pair every step; no per-pair cache is kept
+     * (docs/DDA.md) */
     int T = w->nthreads;
     int fail = 0;
     /* dynamic schedule (a pair in contact costs far more than one found
@@ -626,8 +601,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
              * the search by 2 margins (1000 grains x 1000 steps: 38.7 s
              * with it, 32 s without, same contacts and overlaps; refining
              * stored contacts without a search misses minima born between
-             * searches, docs/DDA.md).  The pair-cache slots stay in the
-             * state (checkpoint format) but are no longer filled. */
+             * searches, docs/DDA.md).  No per-pair cache is kept. */
             if (b >= 0) {
                 rc = sh_pair_contacts(&w->pb[a], &w->pb[b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);
             } else {
@@ -662,10 +636,6 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
         nc += q;
     }
     w->nc = nc;
-    if (s->cap_pc) {
-        memcpy(s->pc, w->pc_new, (size_t)npc_new * sizeof *s->pc);
-        s->npc = npc_new;
-    }
     double max_ov = 0;
     for (int k = 0; k < nc; k++)
         if (-w->c[k].g0 > max_ov) max_ov = -w->c[k].g0;

@@ -49,7 +49,7 @@ struct sh_dda_model {
     double d_contact;                   /* NAN: derived per step */
     double d_overlap, tol;
     int max_iter, max_contacts, nthreads;
-    int pair_cache;                     /* 1: warm-started narrow phase */
+    int pair_cache;                     /* always 0: no per-pair cache (dda_scene.c) */
     int both_sides;                     /* body-body seeds from both bodies */
     int correct_overlap;
     double overlap_k, max_move;

@@ -112,7 +112,11 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
     for (int k = 0; k < 3; k++)
         m->g[k] = run->has_gravity ? run->gravity[k] : 0.0;
     m->max_iter = o->max_iter > 0 ? o->max_iter : 1000;
-    m->pair_cache = !o->no_pair_cache;
+    /* the narrow phase keeps no per-pair cache since 2026-12-18 (the cached
+     * search never hit and widened every search, docs/DDA.md):
+     * o->no_pair_cache has no effect; the state's pair-cache slots stay
+     * empty (checkpoints store none) */
+    m->pair_cache = 0;
     m->both_sides = !o->one_sided_search;
     m->nthreads = o->nthreads > 0 ? o->nthreads : 1;
     m->correct_overlap = o->correct_overlap;

@@ -887,9 +887,6 @@ static int contact_cmp(const void *a, const void *b)
     return (x->gap > y->gap) - (x->gap < y->gap);
 }
 
-/* Seeds from P's side against Q: signed tangent-plane distance of P's
- * candidate vertices to Q's nearest vertex, then each connected close
- * region's minimum and every local minimum.  Returns the number of seeds. */
 /* Nearest vertex of Q's block b to the Q-frame point x if closer than
  * sqrt(*best): its id (and *best updated), else -1.  A vectorised pass
  * finds whether the block holds a closer vertex; only then a scalar pass
@@ -925,6 +922,11 @@ static inline int pair_block_nearest(const sh_pair_shape *qs, int b, double x0, 
     return qs->bid[q0 + iu];
 }
 
+/* Seeds from P's side against Q: signed tangent-plane distance of P's
+ * candidate vertices to Q's nearest vertex, then each connected close
+ * region's minimum and every local minimum.  rho (world) bounds the
+ * overlap box; d0 = max(d_contact, max_pen) sets the search radius with
+ * the block covering radii.  Returns the number of seeds. */
 static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, double d0,
                       sh_pair_ws *w, seed *sd, int maxsd)
 {
@@ -977,7 +979,8 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, 
             int pb = (4 * (sp / 4) + pbk / 4) * 16 + 4 * (sp % 4) + pbk % 4;
             double cb[3], rp = k * pps->bsph[4 * pb + 3], rbp = rd + k * pps->bcov[pb], qcm = 0;
             XQ((pps->bsph + 4 * pb), cb);
-            /* Q blocks within rho of this block (sphere bound), sorted */
+            /* Q blocks within d0 + both blocks' covering radii of this block
+             * (sphere bound) */
             int ns = 0;
             for (int qq = 0; qq < nsq; qq++) {
                 int sq = sq_ok[qq];

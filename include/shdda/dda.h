@@ -82,9 +82,9 @@ typedef struct sh_dda_opts {
     double overlap_k;       /* 0.4 */
     double max_move;        /* fail if a body's predicted step exceeds this
                                fraction of its inner radius (default 0.25) */
-    int no_pair_cache;      /* 1: full contact search for every pair every
-                               step (default 0: warm-started from the last
-                               steps' contacts, sh_pair_contacts_cached) */
+    int no_pair_cache;      /* no effect (kept for source compatibility):
+                               every step runs the full contact search for
+                               every pair (docs/DDA.md, 2026-12-18) */
     double restitution;     /* normal restitution coefficient e in [0, 1]
                                (default 0: plastic impacts; cone solver) */
     int one_sided_search;   /* 1: body-body contact seeds from one body's
