@@ -554,6 +554,12 @@ void sh_pair_ws_free(sh_pair_ws *w)
     free(w);
 }
 
+void sh_pair_ws_warm_stats(const sh_pair_ws *w, int *runs, int *found)
+{
+    if (runs) *runs = w ? w->warm_runs : 0;
+    if (found) *found = w ? w->warm_found : 0;
+}
+
 static unsigned next_gen(sh_pair_ws *w)
 {
     if (++w->gen == 0) {
@@ -1439,6 +1445,7 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
         return sh_status_set(st, SH_EUSAGE, "workspace degree %d below shape degree %d", w->N,
                              A->shape->N > B->shape->N ? A->shape->N : B->shape->N);
     *n = 0;
+    w->warm_runs = w->warm_found = 0;
     if (!sh_pair_eob(A, B, o->d_contact, NULL))
         return SH_OK;
     double covA = A->pose.scale * A->ps->cover, covB = B->pose.scale * B->ps->cover;
@@ -1500,6 +1507,48 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
             if (c.gap < 0 && c.converged)
                 noverlap++;
         }
+    }
+    /* warm seeds: a contact of an earlier call whose two points (at the
+     * current poses) lie in no found contact's cell (0.3 tnear, the skip
+     * radius of B's side above) was lost by the vertex search, or has gone:
+     * Newton from its parameters tells which */
+    for (int k = 0; k < o->nwarm && o->warm && nres < MAXRES; k++) {
+        const sh_pair_warm *ws = &o->warm[k];
+        nstate s;
+        memset(&s, 0, sizeof s);
+        s.ca = ws->chart_a ? 1 : 0;
+        s.cb = ws->chart_b ? 1 : 0;
+        s.u[0] = ws->ta; s.u[1] = ws->pa; s.u[2] = ws->tb; s.u[3] = ws->pb;
+        if (!(isfinite(s.u[0]) && isfinite(s.u[1]) && isfinite(s.u[2]) && isfinite(s.u[3])))
+            continue;
+        wpt xa, xb;
+        sh_pair_eval_world(A, s.ca, s.u[0], s.u[1], 1, &xa, w->ew);
+        sh_pair_eval_world(B, s.cb, s.u[2], s.u[3], 1, &xb, w->ew);
+        int near = 0;
+        for (int r = 0; r < nres && !near; r++)
+            near = res[r].converged && v3dist(xa.x, res[r].a) <= 0.3 * tnear &&
+                   v3dist(xb.x, res[r].b) <= 0.3 * tnear;
+        if (near)
+            continue;
+        /* the seed's gap estimate along B's normal picks the Newton branch */
+        double dx[3] = {xa.x[0] - xb.x[0], xa.x[1] - xb.x[1], xa.x[2] - xb.x[2]};
+        double val = v3dot(dx, xb.n);
+        if (!(val < o->d_contact + tnear))
+            continue;   /* moved apart: no contact to find there */
+        sh_pair_contact c;
+        w->warm_runs++;
+        solve_seed(A, B, &s, val, tnear, o, &c, w);
+        int dup = 0;
+        for (int r = 0; r < nres && !dup; r++)
+            if (same_contact(&c, &res[r], dtol))
+                dup = 1;
+        if (dup || !c.converged)
+            continue;
+        res[nres++] = c;
+        if (c.gap < o->d_contact)
+            w->warm_found++;
+        if (c.gap < 0)
+            noverlap++;
     }
     /* keep converged contacts below d_contact; drop intersection-curve
      * artefacts (a minimisation ending at ~zero distance next to a

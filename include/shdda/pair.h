@@ -103,11 +103,26 @@ typedef struct sh_pair_opts {
     int method;         /* SH_PAIR_NEWTON or SH_PAIR_ALTPROJ (closest only) */
     int both_sides;     /* 1: also seed from B's vertices (finds minima that
                            share one point of A; costs about 2x) */
+    /* Warm seeds (optional): the surface parameters of this pair's contacts
+     * at an earlier call (a simulator's previous step).  After the vertex
+     * search, each warm seed whose points (at the current poses) do not lie
+     * in the cell of a contact just found starts Newton there: a contact the
+     * vertex search lost since (a narrow basin) is found again.  They only
+     * add contacts (each checked as the vertex seeds' are); NULL / 0: none. */
+    const struct sh_pair_warm *warm;
+    int nwarm;
 } sh_pair_opts;
+
+/* A warm seed: A's (theta, phi) in chart chart_a and B's in chart_b, as in
+ * sh_pair_contact (radians; chart 1 is the rotated chart of SPEC Sec. 3). */
+typedef struct sh_pair_warm {
+    int chart_a, chart_b;
+    double ta, pa, tb, pb;
+} sh_pair_warm;
 
 /* Defaults for bodies of world size `size` (e.g. the larger scale*r_max):
  * d_contact = 0.01 size, d_overlap = 1e-9 size, max_pen = 0.05 size,
- * tol = 1e-9, max_iter = 40, method NEWTON, both_sides 0. */
+ * tol = 1e-9, max_iter = 40, method NEWTON, both_sides 0, no warm seeds. */
 void sh_pair_opts_default(sh_pair_opts *o, double size);
 
 typedef struct sh_pair_contact {
@@ -135,6 +150,10 @@ typedef struct sh_pair_contact {
 typedef struct sh_pair_ws sh_pair_ws;
 sh_pair_ws *sh_pair_ws_alloc(int N);
 void sh_pair_ws_free(sh_pair_ws *w);   /* NULL is safe */
+/* The last sh_pair_contacts call with w: Newton runs started from warm
+ * seeds, and the contacts (gap < d_contact) they found that the vertex
+ * search had not. */
+void sh_pair_ws_warm_stats(const sh_pair_ws *w, int *runs, int *found);
 
 /* All contacts of A and B with gap < o->d_contact: every local minimum of
  * the distance (and every penetrating common-normal pair) is its own

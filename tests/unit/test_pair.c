@@ -470,6 +470,148 @@ static void test_block_cover(void)
         pref_free_grain(&g14[i]);
 }
 
+
+/* Warm seeds (sh_pair_opts.warm): the parameters of contacts found earlier
+ * start Newton where the vertex search found nothing.  On random pose pairs
+ * of real grains (gaps 1e-4 .. 2e-2, d_contact 0.05):
+ * - warm seeds at the call's own contacts change nothing (no Newton run,
+ *   bit-identical output);
+ * - the one-sided search warm-seeded with the both-sided search's contacts
+ *   finds every one of them, including those the one-sided search alone
+ *   misses (about 0.5 % of contacts, bench_pair_check), which must occur
+ *   in these pairs for the test to mean anything;
+ * - a warm seed of NaN parameters is ignored, one on a body far away adds
+ *   nothing. */
+static int has_contact(const sh_pair_contact *c, int n, const sh_pair_contact *x)
+{
+    /* the same critical point from another start: points agree to the
+     * Newton tolerance (1e-9 rad steps, ~1e-9 size), gaps to rounding */
+    for (int k = 0; k < n; k++)
+        if (v3dist(c[k].a, x->a) <= 1e-7 && v3dist(c[k].b, x->b) <= 1e-7 && fabs(c[k].gap - x->gap) <= 1e-12)
+            return 1;
+    return 0;
+}
+
+/* bit-identical contact lists (field by field: the struct has padding) */
+static int same_list(const sh_pair_contact *x, const sh_pair_contact *y, int n)
+{
+    for (int k = 0; k < n; k++) {
+        const sh_pair_contact *a = &x[k], *b = &y[k];
+        if (memcmp(a->a, b->a, sizeof a->a) || memcmp(a->b, b->b, sizeof a->b) || memcmp(a->n, b->n, sizeof a->n) ||
+            a->gap != b->gap || a->ta != b->ta || a->pa != b->pa || a->tb != b->tb || a->pb != b->pb ||
+            a->chart_a != b->chart_a || a->chart_b != b->chart_b || a->iter != b->iter ||
+            a->converged != b->converged || a->grad != b->grad)
+            return 0;
+    }
+    return 1;
+}
+
+static void to_warm(const sh_pair_contact *c, int n, sh_pair_warm *w)
+{
+    for (int k = 0; k < n; k++)
+        w[k] = (sh_pair_warm){.chart_a = c[k].chart_a, .chart_b = c[k].chart_b,
+                              .ta = c[k].ta, .pa = c[k].pa, .tb = c[k].tb, .pb = c[k].pb};
+}
+
+static void test_warm_seeds(void)
+{
+    int N = 0;
+    for (int i = 0; i < ngrain; i++)
+        N = G[i].s->N > N ? G[i].s->N : N;
+    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    CHECK(w != NULL, "workspace");
+    if (!w)
+        return;
+    enum { NP = 1500, MAXC = 16 };
+    int lost = 0, recovered = 0, unchanged_bad = 0, missing = 0, nan_bad = 0, runs_total = 0, nstatus = 0;
+    for (int k = 0; k < NP; k++) {
+        const pref_grain *ga = &G[k % ngrain], *gb = &G[(k / ngrain + 1) % ngrain];
+        sh_pair_body A, B;
+        double gap = exp(log(1e-4) + (log(2e-2) - log(1e-4)) * gsl_rng_uniform(rng));
+        pref_place_pair(rng, &A, &B, ga, gb, gap, w);
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, 1.0);
+        o.d_contact = 0.05;
+        sh_pair_contact c1[MAXC], c2[MAXC], c3[MAXC];
+        int n1 = 0, n2 = 0, n3 = 0, runs, found;
+        if (sh_pair_contacts(&A, &B, &o, MAXC, c1, &n1, w, NULL) != SH_OK)
+            nstatus++;
+        o.both_sides = 1;
+        if (sh_pair_contacts(&A, &B, &o, MAXC, c2, &n2, w, NULL) != SH_OK)
+            nstatus++;
+        o.both_sides = 0;
+        n1 = n1 < MAXC ? n1 : MAXC;
+        n2 = n2 < MAXC ? n2 : MAXC;
+        /* own contacts as warm seeds: nothing to do */
+        sh_pair_warm ws[MAXC + 1];
+        to_warm(c1, n1, ws);
+        o.warm = ws;
+        o.nwarm = n1;
+        sh_pair_contacts(&A, &B, &o, MAXC, c3, &n3, w, NULL);
+        sh_pair_ws_warm_stats(w, &runs, &found);
+        if (n3 != n1 || runs || found || !same_list(c1, c3, n1))
+            unchanged_bad++;
+        /* both-sided contacts as warm seeds of the one-sided search */
+        to_warm(c2, n2, ws);
+        o.nwarm = n2;
+        sh_pair_contacts(&A, &B, &o, MAXC, c3, &n3, w, NULL);
+        sh_pair_ws_warm_stats(w, &runs, &found);
+        runs_total += runs;
+        int nlost = 0;
+        for (int q = 0; q < n2; q++) {
+            int in1 = has_contact(c1, n1, &c2[q]);
+            nlost += !in1;
+            if (!has_contact(c3, n3 < MAXC ? n3 : MAXC, &c2[q]))
+                missing++;
+            else if (!in1)
+                recovered++;
+        }
+        lost += nlost;
+        /* NaN parameters are skipped; the result is the plain one */
+        ws[0] = (sh_pair_warm){.ta = NAN, .pa = 1, .tb = 1, .pb = 1};
+        o.nwarm = 1;
+        sh_pair_contacts(&A, &B, &o, MAXC, c3, &n3, w, NULL);
+        sh_pair_ws_warm_stats(w, &runs, &found);
+        if (n3 != n1 || runs || !same_list(c1, c3, n1))
+            nan_bad++;
+        o.warm = NULL;
+        o.nwarm = 0;
+    }
+    CHECK(nstatus == 0, "%d sh_pair_contacts calls not SH_OK", nstatus);
+    CHECK(unchanged_bad == 0, "%d pairs: warm seeds at the call's own contacts changed the result", unchanged_bad);
+    CHECK(nan_bad == 0, "%d pairs: a NaN warm seed changed the result", nan_bad);
+    CHECK(lost >= 1, "no contact of the both-sided search was missed one-sided in %d pairs: the test proves nothing",
+          NP);
+    CHECK(missing == 0, "%d both-sided contacts not found by the warm-seeded one-sided search", missing);
+    CHECK(recovered == lost, "%d of %d contacts the one-sided search missed recovered by warm seeds", recovered,
+          lost);
+    printf("#   %d pairs: %d contacts missed one-sided and recovered by warm seeds (%d warm Newton runs)\n", NP,
+           recovered, runs_total);
+    /* a warm seed from a contact of bodies now far apart adds nothing */
+    {
+        sh_pair_body A, B;
+        pref_place_pair(rng, &A, &B, &G[0], &G[1], 1e-3, w);
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, 1.0);
+        sh_pair_contact c[MAXC];
+        int n = 0, runs;
+        sh_pair_contacts(&A, &B, &o, MAXC, c, &n, w, NULL);
+        CHECK(n >= 1, "placed pair at gap 1e-3 has no contact");
+        sh_pair_warm ws[MAXC];
+        to_warm(c, n < MAXC ? n : MAXC, ws);
+        sh_pose pb = B.pose;
+        for (int i = 0; i < 3; i++) pb.pos[i] -= 0.3 * c[0].n[i];   /* B moves 0.3 away from A */
+        sh_pair_body_set(&B, G[1].s, G[1].ps, &pb, NULL);
+        o.warm = ws;
+        o.nwarm = n < MAXC ? n : MAXC;
+        int m = 0;
+        sh_pair_contacts(&A, &B, &o, MAXC, c, &m, w, NULL);
+        sh_pair_ws_warm_stats(w, &runs, NULL);
+        CHECK(m == 0 && runs == 0, "bodies 0.3 apart: %d contacts, %d warm runs (want 0, 0)", m, runs);
+    }
+    sh_pair_ws_free(w);
+}
+
 int main(void)
 {
     sh_init();
@@ -493,6 +635,7 @@ int main(void)
     RUN(test_dense_pile_cases);
     RUN(test_block_cover);
     RUN(test_mixed_degrees);
+    RUN(test_warm_seeds);
     for (int i = 0; i < ngrain; i++)
         pref_free_grain(&G[i]);
     gsl_rng_free(rng);
