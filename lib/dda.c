@@ -134,9 +134,9 @@ int dda_state_alloc(const sh_dda_model *m, sh_dda_state **out)
         return -1;
     s->pos = calloc(19 * (size_t)m->nb, sizeof(double));
     s->cache = calloc(m->max_contacts, sizeof *s->cache);
-    s->cap_pc = m->pair_cache ? 8 * m->nb + 64 : 0;
-    s->pc = s->cap_pc ? calloc(s->cap_pc, sizeof *s->pc) : NULL;
-    if (!s->pos || !s->cache || (s->cap_pc && !s->pc)) {
+    s->seed_ab = calloc(2 * (size_t)m->max_contacts, sizeof *s->seed_ab);
+    s->seed = calloc(m->max_contacts, sizeof *s->seed);
+    if (!s->pos || !s->cache || !s->seed_ab || !s->seed) {
         sh_dda_state_free(s);
         return -1;
     }
@@ -155,7 +155,8 @@ void sh_dda_state_free(sh_dda_state *s)
         return;
     free(s->pos);
     free(s->cache);
-    free(s->pc);
+    free(s->seed_ab);
+    free(s->seed);
     free(s);
 }
 
@@ -277,9 +278,9 @@ void sh_dda_state_copy(const sh_dda_model *m, sh_dda_state *dst, const sh_dda_st
     memcpy(dst->pos, src->pos, 19 * (size_t)m->nb * sizeof(double));
     dst->ncache = src->ncache;
     memcpy(dst->cache, src->cache, (size_t)m->max_contacts * sizeof *dst->cache);
-    dst->npc = src->npc;
-    if (dst->cap_pc)
-        memcpy(dst->pc, src->pc, (size_t)dst->cap_pc * sizeof *dst->pc);
+    dst->nseed = src->nseed;
+    memcpy(dst->seed_ab, src->seed_ab, 2 * (size_t)m->max_contacts * sizeof *dst->seed_ab);
+    memcpy(dst->seed, src->seed, (size_t)m->max_contacts * sizeof *dst->seed);
     dst->work = src->work;
 }
 
@@ -320,6 +321,20 @@ static void contact_params(const sh_dda_model *m, int ma, int mb, double r_small
      * smaller body's inner radius (documented in docs/DDA.md) */
     double c = m->coh[ma * m->nmat + mb];
     *coh = c > 0 ? c * M_PI * (0.1 * r_small) * (0.1 * r_small) : 0.0;
+}
+
+/* first warm seed of pair (a, b) or later (seeds are in (a, b) order) */
+static int seed_lower(const sh_dda_state *s, int a, int b)
+{
+    int lo = 0, hi = s->nseed;
+    while (lo < hi) {
+        int mid = lo + (hi - lo) / 2, ma = s->seed_ab[2 * mid], mb = s->seed_ab[2 * mid + 1];
+        if (ma < a || (ma == a && mb < b))
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
 }
 
 /* fill a dda_contact from a pair/wall contact */
@@ -556,7 +571,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
      * the full search for every pair every step; no per-pair cache is kept
      * (docs/DDA.md) */
     int T = w->nthreads;
-    int fail = 0;
+    int fail = 0, warm_runs = 0, warm_found = 0;
     /* dynamic schedule (a pair in contact costs far more than one found
      * apart, so a static split leaves a thread idle); each pair's contacts land
      * contiguously in its thread's buffer, and are merged below in pair
@@ -569,7 +584,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
 #else
         int t = 0;
 #endif
-        int cnt = 0, tfail = 0;
+        int cnt = 0, tfail = 0, truns = 0, tfound = 0;
         sh_pair_contact *buf = w->pbuf + (size_t)t * DDA_PER_PAIR;
 #pragma omp for schedule(dynamic, 4) nowait
         for (int k = 0; k < np; k++) {
@@ -603,7 +618,17 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
              * stored contacts without a search misses minima born between
              * searches, docs/DDA.md).  No per-pair cache is kept. */
             if (b >= 0) {
+                /* warm seeds: this pair's contacts of the last step */
+                int j0 = seed_lower(s, a, b), j1 = j0;
+                while (j1 < s->nseed && s->seed_ab[2 * j1] == a && s->seed_ab[2 * j1 + 1] == b)
+                    j1++;
+                o.warm = s->seed + j0;
+                o.nwarm = j1 - j0;
                 rc = sh_pair_contacts(&w->pb[a], &w->pb[b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);
+                int wr, wf;
+                sh_pair_ws_warm_stats(w->pws[t], &wr, &wf);
+                truns += wr;
+                tfound += wf;
             } else {
                 rc = sh_wall_contacts(&w->pb[a], &w->pw[-1 - b], &o, DDA_PER_PAIR, buf, &n, w->pws[t], NULL);
             }
@@ -616,6 +641,10 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
             }
         }
         w->tcount[t] = cnt;
+#pragma omp atomic
+        warm_runs += truns;
+#pragma omp atomic
+        warm_found += tfound;
         if (tfail) {
 #pragma omp atomic
             fail |= tfail;
@@ -763,6 +792,19 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     s->work.wall_work += res.wall_work;
     /* warm-start cache for the next step */
     s->ncache = ccp_store_cache(&pr, s->cache, m->max_contacts);
+    /* the narrow phase's warm seeds for the next step: every body-body
+     * contact of this step (in (a, b) order), with or without force */
+    s->nseed = 0;
+    for (int k = 0; k < nc; k++) {
+        const dda_contact *c = &w->c[k];
+        if (c->b < 0)
+            continue;
+        int j = s->nseed++;
+        s->seed_ab[2 * j] = c->a;
+        s->seed_ab[2 * j + 1] = c->b;
+        s->seed[j] = (sh_pair_warm){.chart_a = c->ca, .chart_b = c->cb,
+                                    .ta = c->ta, .pa = c->pha, .tb = c->tb, .pb = c->phb};
+    }
     s->step++;
     s->time = s->step * dt;
 
@@ -771,6 +813,8 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
     stats->iterations = res.iterations;
     stats->residual = res.residual;
     stats->max_overlap = max_ov;
+    stats->warm_runs = warm_runs;
+    stats->warm_found = warm_found;
     for (int k = 0; k < nb; k++)
         if (!isfinite(s->pos[3 * k]) || !isfinite(s->vel[3 * k]))
             return sh_status_set(st, SH_EINVAL, "step %ld: body %d: state became non-finite", s->step, k);

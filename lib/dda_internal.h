@@ -49,7 +49,6 @@ struct sh_dda_model {
     double d_contact;                   /* NAN: derived per step */
     double d_overlap, tol;
     int max_iter, max_contacts, nthreads;
-    int pair_cache;                     /* always 0: no per-pair cache (dda_scene.c) */
     int both_sides;                     /* body-body seeds from both bodies */
     int correct_overlap;
     double overlap_k, max_move;
@@ -80,11 +79,6 @@ typedef struct dda_cache {      /* last step's forces, for warm starts */
     double p[3];
 } dda_cache;
 
-/* per body pair: the narrow phase's warm-start cache (shdda/pair.h) */
-typedef struct dda_pair_cache {
-    int a, b;
-    sh_pair_cache cache;
-} dda_pair_cache;
 
 struct sh_dda_state {
     long step;
@@ -93,8 +87,12 @@ struct sh_dda_state {
     double *acc, *alpha;                /* last accelerations (Newmark) */
     int ncache;
     dda_cache *cache;                   /* capacity model->max_contacts */
-    int npc, cap_pc;                    /* pair caches, sorted by (a, b) */
-    dda_pair_cache *pc;
+    /* the narrow phase's warm seeds: the surface parameters of the last
+     * step's body-body contacts, in (a, b) order (capacity max_contacts);
+     * seed_ab holds (a, b) per seed */
+    int nseed;
+    int *seed_ab;
+    sh_pair_warm *seed;
     sh_energy work;                     /* cumulative work terms */
 };
 

@@ -1,5 +1,5 @@
 /* DDA checkpoints: the whole mutable state, bit-exact, in a small HDF5 file
- * (format "shdda-checkpoint", version 1; docs/FORMATS.md). */
+ * (format "shdda-checkpoint", version 2; docs/FORMATS.md). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,14 +45,34 @@ int sh_dda_checkpoint_write(const char *path, const sh_dda_model *m,
     int rc = 0;
     hsize_t one = 1, nb = (hsize_t)m->nb;
     hsize_t d3[2] = {nb, 3}, d4[2] = {nb, 4};
-    long meta[5] = {s->step, m->nb, s->ncache, s->npc, (long)sizeof(dda_pair_cache)};
+    long meta[5] = {s->step, m->nb, s->ncache, s->nseed, 4};
     hsize_t three = 5;
     rc |= put(f, "meta", H5T_NATIVE_LONG, 1, &three, meta);
-    if (s->npc > 0) {
-        /* narrow-phase warm-start caches, raw bytes: a checkpoint restarts
-         * bit-identically with the same build (the record size is checked) */
-        hsize_t nbytes = (hsize_t)s->npc * sizeof(dda_pair_cache);
-        rc |= put(f, "pair_cache", H5T_NATIVE_UCHAR, 1, &nbytes, s->pc);
+    if (s->nseed > 0) {
+        /* the narrow phase's warm seeds: (a, b, chart_a, chart_b) ints and
+         * (ta, pa, tb, pb) doubles per seed */
+        hsize_t n4[2] = {(hsize_t)s->nseed, 4};
+        int *iv = malloc(4 * sizeof(int) * s->nseed);
+        double *dv = malloc(4 * sizeof(double) * s->nseed);
+        if (!iv || !dv)
+            rc = -1;
+        else {
+            for (int k = 0; k < s->nseed; k++) {
+                const sh_pair_warm *w = &s->seed[k];
+                iv[4 * k] = s->seed_ab[2 * k];
+                iv[4 * k + 1] = s->seed_ab[2 * k + 1];
+                iv[4 * k + 2] = w->chart_a;
+                iv[4 * k + 3] = w->chart_b;
+                dv[4 * k] = w->ta;
+                dv[4 * k + 1] = w->pa;
+                dv[4 * k + 2] = w->tb;
+                dv[4 * k + 3] = w->pb;
+            }
+            rc |= put(f, "seed_ints", H5T_NATIVE_INT, 2, n4, iv);
+            rc |= put(f, "seed_params", H5T_NATIVE_DOUBLE, 2, n4, dv);
+        }
+        free(iv);
+        free(dv);
     }
     rc |= put(f, "time", H5T_NATIVE_DOUBLE, 1, &one, &s->time);
     rc |= put(f, "pos", H5T_NATIVE_DOUBLE, 2, d3, s->pos);
@@ -95,7 +115,7 @@ int sh_dda_checkpoint_write(const char *path, const sh_dda_model *m,
     if (a >= 0) H5Aclose(a);
     H5Tclose(ty);
     H5Sclose(sp);
-    if (h5u_write_int_attr(f, "format_version", 1) < 0) rc = -1;
+    if (h5u_write_int_attr(f, "format_version", 2) < 0) rc = -1;
     if (H5Fclose(f) < 0) rc = -1;
     if (rc || rename(tmp, path)) {
         remove(tmp);
@@ -114,10 +134,14 @@ int sh_dda_checkpoint_read(const char *path, const sh_dda_model *m, sh_dda_state
     long meta[5];
     int rc = get(f, "meta", H5T_NATIVE_LONG, 5, meta);
     if (rc || meta[1] != m->nb || meta[2] < 0 || meta[2] > m->max_contacts || meta[3] < 0 ||
-        meta[3] > s->cap_pc || meta[4] != (long)sizeof(dda_pair_cache)) {
+        meta[3] > m->max_contacts || meta[4] != 4) {
         H5Fclose(f);
+        if (!rc && meta[1] == m->nb && meta[4] != 4)
+            return sh_status_set(st, SH_EFORMAT,
+                                 "%s: checkpoint format version 1 (before the warm seeds of 2026-12-19): "
+                                 "rerun from the start", path);
         return sh_status_set(st, SH_EFORMAT,
-                             "%s: checkpoint does not match this scene and build (%ld bodies, scene %d)",
+                             "%s: checkpoint does not match this scene (%ld bodies, scene %d)",
                              path, rc ? -1L : meta[1], m->nb);
     }
     hsize_t nb = (hsize_t)m->nb;
@@ -131,9 +155,30 @@ int sh_dda_checkpoint_read(const char *path, const sh_dda_model *m, sh_dda_state
     rc |= get(f, "alpha", H5T_NATIVE_DOUBLE, 3 * nb, s->alpha);
     rc |= get(f, "work", H5T_NATIVE_DOUBLE, 5, work);
     s->ncache = (int)meta[2];
-    s->npc = (int)meta[3];
-    if (!rc && s->npc > 0)
-        rc |= get(f, "pair_cache", H5T_NATIVE_UCHAR, (hsize_t)s->npc * sizeof(dda_pair_cache), s->pc);
+    s->nseed = (int)meta[3];
+    if (!rc && s->nseed > 0) {
+        int *iv = malloc(4 * sizeof(int) * s->nseed);
+        double *dv = malloc(4 * sizeof(double) * s->nseed);
+        if (!iv || !dv ||
+            get(f, "seed_ints", H5T_NATIVE_INT, 4 * (hsize_t)s->nseed, iv) ||
+            get(f, "seed_params", H5T_NATIVE_DOUBLE, 4 * (hsize_t)s->nseed, dv))
+            rc = -1;
+        else
+            for (int k = 0; k < s->nseed; k++) {
+                s->seed_ab[2 * k] = iv[4 * k];
+                s->seed_ab[2 * k + 1] = iv[4 * k + 1];
+                s->seed[k] = (sh_pair_warm){.chart_a = iv[4 * k + 2], .chart_b = iv[4 * k + 3],
+                                            .ta = dv[4 * k], .pa = dv[4 * k + 1],
+                                            .tb = dv[4 * k + 2], .pb = dv[4 * k + 3]};
+                /* the seeds index bodies and must be in (a, b) order */
+                if (iv[4 * k] < 0 || iv[4 * k] >= m->nb || iv[4 * k + 1] < 0 || iv[4 * k + 1] >= m->nb ||
+                    (k > 0 && (iv[4 * k] < iv[4 * k - 4] ||
+                               (iv[4 * k] == iv[4 * k - 4] && iv[4 * k + 1] < iv[4 * k - 3]))))
+                    rc = -1;
+            }
+        free(iv);
+        free(dv);
+    }
     if (!rc && s->ncache > 0) {
         int *ab = malloc(2 * sizeof(int) * s->ncache);
         double *v = malloc(9 * sizeof(double) * s->ncache);

@@ -114,9 +114,8 @@ int sh_dda_model_build(const struct sh_scene *sc, const sh_dda_opts *o,
     m->max_iter = o->max_iter > 0 ? o->max_iter : 1000;
     /* the narrow phase keeps no per-pair cache since 2026-12-18 (the cached
      * search never hit and widened every search, docs/DDA.md):
-     * o->no_pair_cache has no effect; the state's pair-cache slots stay
-     * empty (checkpoints store none) */
-    m->pair_cache = 0;
+     * o->no_pair_cache has no effect; the last step's contacts seed it
+     * instead (state seeds) */
     m->both_sides = !o->one_sided_search;
     m->nthreads = o->nthreads > 0 ? o->nthreads : 1;
     m->correct_overlap = o->correct_overlap;

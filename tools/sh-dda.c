@@ -213,7 +213,7 @@ int main(int argc, char **argv)
         goto done;
     }
     double t0 = now(), tlast = t0, max_ov = 0;
-    long done_steps = 0;
+    long done_steps = 0, warm_found = 0;
     int ov_warned = 0;
     const char *fail_msg = NULL;
     while (sh_dda_state_step(s) < nsteps) {
@@ -223,6 +223,7 @@ int main(int argc, char **argv)
             break;
         }
         done_steps++;
+        warm_found += ss.warm_found;
         if (ss.max_overlap > max_ov) max_ov = ss.max_overlap;
         if (ss.max_overlap > sh_dda_model_d_overlap(m) && !ov_warned) {
             cli_warn(&c, scene_path, "step %ld: overlap %.3g m exceeds d_overlap %.3g m (smaller --dt?)",
@@ -246,9 +247,9 @@ int main(int argc, char **argv)
             sh_energy e;
             sh_dda_state_energy(m, s, &e);
             fprintf(stderr, "sh-dda: step %ld/%ld  %.0f steps/s  contacts %d  overlap max %.3g m  "
-                    "energy %.6g J  solver %d it, residual %.2g m/s\n",
+                    "energy %.6g J  solver %d it, residual %.2g m/s  warm-seed contacts %ld\n",
                     k, nsteps, done_steps / (tn - t0), ss.n_contacts, max_ov, e.kinetic + e.potential,
-                    ss.iterations, ss.residual);
+                    ss.iterations, ss.residual, warm_found);
             tlast = tn;
         }
     }

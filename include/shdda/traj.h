@@ -45,6 +45,11 @@ typedef struct sh_step_stats {
     double residual;        /* final solver residual (m/s, a velocity) */
     double max_overlap;     /* largest overlap measured this step, m (>= 0) */
     int narrow_iter_max;    /* largest closest-point iteration count */
+    int warm_runs;          /* narrow phase: Newton runs from the last step's
+                               contacts that this step's vertex search had
+                               not found again */
+    int warm_found;         /* of those, contacts found (the vertex search
+                               had lost them) */
 } sh_step_stats;
 
 /* One contact as stored (world frame). */
