@@ -354,18 +354,19 @@ int main(int argc, char **argv)
 #define INUSE(x) ((x).uordblks + (x).hblkhd)
         size_t mb = INUSE(a1) - INUSE(a0), sb = INUSE(a2) - INUSE(a1), wb = INUSE(a3) - INUSE(a2);
 #undef INUSE
-        size_t per_contact = sizeof(dda_contact) * (1 + (size_t)threads) + sizeof(dda_cache) + 46 * sizeof(double);
+        size_t seed_b = sizeof(sh_pair_warm) + 2 * sizeof(int);
+        size_t per_contact = sizeof(dda_contact) * (1 + (size_t)threads) + sizeof(dda_cache) + seed_b + 46 * sizeof(double);
         printf("\n## DDA memory (%d grains, 8 shapes, capacity %d contacts = 64 per grain, %d threads)\n\n", n,
                m->max_contacts, threads);
         printf("| part | bytes (measured, mallinfo2) | per grain |\n|---|---|---|\n");
         printf("| model (incl. 8 shapes and their contact data) | %zu | %.0f |\n", mb, (double)mb / n);
-        printf("| state (poses, velocities, warm-start force cache) | %zu | %.0f |\n", sb, (double)sb / n);
+        printf("| state (poses, velocities, warm-start force cache, warm seeds) | %zu | %.0f |\n", sb, (double)sb / n);
         printf("| workspace (contact buffers, solver, narrow phase) | %zu | %.0f |\n", wb, (double)wb / n);
         printf("\nPer contact of capacity: %zu B (contact record %zu B × (1 + %d thread buffers), warm-start "
-               "cache %zu B, solver arrays 46 doubles); the contact capacity accounts for %.0f %% of the "
-               "workspace.\n",
-               per_contact, sizeof(dda_contact), threads, sizeof(dda_cache),
-               100.0 * per_contact * m->max_contacts / (double)wb);
+               "cache %zu B and narrow-phase warm seed %zu B in the state, solver arrays 46 doubles); the "
+               "contact capacity accounts for %.0f %% of state + workspace.\n",
+               per_contact, sizeof(dda_contact), threads, sizeof(dda_cache), seed_b,
+               100.0 * per_contact * m->max_contacts / (double)(wb + sb));
         sh_dda_ws_free(w);
         sh_dda_state_free(s);
         sh_dda_model_free(m);
