@@ -75,6 +75,14 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     make_scene 600
     "$SH_BIN/sh-dda" -q scene.h5 --output-every 50 -o straight.h5
     "$SH_BIN/sh-dda" -q scene.h5 --steps 300 --checkpoint ck.h5 -o first.h5
+    # at step 300 the grains are in contact: the checkpoint carries the
+    # narrow phase's warm seeds (meta[3]), so the restart depends on them
+    [ "$(h5val ck.h5 "int(f['meta'][3])")" -ge 1 ]
+    # the whole state round-trips: read back and written again (no steps
+    # run), every dataset is byte-identical, the warm seeds included
+    "$SH_BIN/sh-dda" -q scene.h5 --restart ck.h5 --steps 300 --checkpoint ck2.h5 -o zero.h5
+    run "$PYTHON" -c "import h5py; a = h5py.File('ck.h5', 'r'); b = h5py.File('ck2.h5', 'r'); print(sorted(a) == sorted(b) and 'seed_params' in a and all(a[k][...].tobytes() == b[k][...].tobytes() for k in a))"
+    assert_output True
     "$SH_BIN/sh-dda" -q scene.h5 --restart ck.h5 --output-every 50 -o second.h5
     run h5val straight.h5 "f['frames/pos'][-1].tobytes().hex()"
     a=$output
@@ -82,6 +90,18 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     [ "$a" = "$output" ]
     run h5val second.h5 "int(f['frames/step'][-1])"
     assert_output 600
+}
+
+@test "sh-dda: a version-1 checkpoint (no warm seeds) is refused with exit 1 and no output" {
+    make_scene 400
+    "$SH_BIN/sh-dda" -q scene.h5 --steps 300 --checkpoint ck.h5 -o first.h5
+    # make it look like a version-1 checkpoint: meta[4] held the byte size
+    # of the old per-pair cache record
+    "$PYTHON" -c "import h5py; f = h5py.File('ck.h5', 'r+'); m = f['meta'][...]; m[4] = 304; f['meta'][...] = m; f.attrs['format_version'] = 1"
+    run "$SH_BIN/sh-dda" -q scene.h5 --restart ck.h5 -o second.h5
+    assert_failure 1
+    assert_output --partial "ck.h5: checkpoint format version 1"
+    [ ! -e second.h5 ]
 }
 
 @test "sh-dda: the same trajectory at 1 and 2 threads" {
