@@ -20,8 +20,10 @@
  * Part 3, memory per grain and per contact (glibc mallinfo2 around the
  * allocation of model, state and workspace).
  *
- *   bench_dda [--full] [--part 1|2|3] [--size N] [--variant V]
- *       --full: 1000 steps for every size and solver; --part: only one part;
+ *   bench_dda [--full] [--part 1|2|3] [--size N] [--variant V] [--steps S]
+ *       --full: 1000 steps for every size and solver below 10,000 grains
+ *       (10,000: 100 steps unless --steps); --part: only one part;
+ *       --steps: in part 1 every run takes S steps;
  *       --size: in part 1 only that number of grains (10, 100, 1000, 10000);
  *       --variant: in part 1 only that variant (paper, pgs, pgs-one-sided,
  *       apgd; the ratio column then needs the paper variant in the same run)
@@ -165,13 +167,14 @@ static void run(sim *x, int steps, tally *t)
 
 int main(int argc, char **argv)
 {
-    int full = 0, only = 0, only_n = 0;
+    int full = 0, only = 0, only_n = 0, steps_set = 0;
     const char *only_v = NULL;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--full")) full = 1;
         else if (!strcmp(argv[i], "--variant") && i + 1 < argc) only_v = argv[++i];
         else if (!strcmp(argv[i], "--part") && i + 1 < argc) only = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--size") && i + 1 < argc) only_n = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--steps") && i + 1 < argc) steps_set = atoi(argv[++i]);
     }
     int threads = 2;
     sh_init();
@@ -204,7 +207,7 @@ int main(int argc, char **argv)
     if (!only || only == 1) {
     printf("## DDA: real grains settling in a box (N = 15, dt = 1 ms)\n\n");
     printf("machine: %s, %d threads (narrow phase in parallel; the solvers are serial)%s\n\n", cpu, threads,
-           full ? "" : "; quick run (bench_dda --full: 1000 steps everywhere)");
+           full ? "" : "; quick run (bench_dda --full: 1000 steps below 10,000 grains)");
     printf("| grains | solver | steps | time (s) | steps/s | ratio to paper | contacts/step | µs per contact-step | "
            "solver iterations/step | largest overlap / r_min | largest linearised end overlap / r_min | "
            "warm-seed Newton runs/step | contacts found only by warm seeds |\n"
@@ -228,6 +231,7 @@ int main(int argc, char **argv)
                 continue;
             int steps = n >= 10000 ? 100 : 1000;
             if (!full && n == 1000 && solver != SH_SOLVER_PGS) steps = 300;
+            if (steps_set > 0) steps = steps_set;
             sim x;
             sim_open1(&x, sc, solver, threads, one_sided);
             tally ty;
