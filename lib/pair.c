@@ -1403,8 +1403,31 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         nested_fallback(A, B, s0, it + it2, o, c, w);
 }
 
+/* A converged contact is a common-normal pair: its certificate (the
+ * tangential residual |(a - b) x n|, fill_contact) is at rounding level,
+ * about 1e-15 size after the Newtons' 1e-9 rad steps (error ~ step^2) and
+ * below 1e-11 size after the nested minimisation.  A run that "converged"
+ * by stagnating (a tiny accepted step) away from a stationary pair has a
+ * residual of the order of its gap and reports a meaningless gap: in a
+ * 10,000-grain drop (bench_dda, step 917) such a run claimed a 0.29 m
+ * overlap of two grains 1.3 mm apart, and the position correction threw
+ * them 0.13 m apart.  1e-8 size rejects it with 3 orders of margin above
+ * the nested tolerance. */
+#define PAIR_CERT_TOL 1e-8
+
+static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w);
+
 static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    solve_seed2(A, B, s0, val, tnear, o, c, w);
+    if (c->converged && !(c->grad <= PAIR_CERT_TOL * fmax(A->radius, B->radius)))
+        c->converged = 0;
+}
+
+static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     solve_seed1(A, B, s0, val, tnear, o, c, w);
     /* A contact must be a local minimum over A of the signed distance phi

@@ -612,6 +612,79 @@ static void test_warm_seeds(void)
     sh_pair_ws_free(w);
 }
 
+/* A stalled run is no contact.  The exact poses of two grains of the
+ * 10,000-grain drop of bench_dda (step 917, default solver, both-sided
+ * search; Ottawa 20072 and 20002 read at degree 14 as the bench reads them)
+ * in which one seed's nested minimisation stopped on a tiny accepted step
+ * away from any common-normal pair and was reported as a 0.29 m overlap
+ * (certificate 0.27 m), while the grains were 1.3e-6 m apart: the position
+ * correction then threw them 0.13 m apart.  Every contact returned must be
+ * a common-normal pair (certificate <= 1e-8 size, PAIR_CERT_TOL: true
+ * contacts have ~1e-15) and no deeper than the point a really lies: the
+ * signed distance of a to B by the point projection (global mode, an
+ * independent computation) is <= gap + 1e-9 size (equal when b is a's
+ * closest point of B; the projection's error is ~1e-15 size). */
+static void test_stalled_run(void)
+{
+    pref_grain ga, gb;
+    if (!pref_load_grain(SAMPLE_OTTAWA("20072"), 14, &ga) || !pref_load_grain(SAMPLE_OTTAWA("20002"), 14, &gb)) {
+        CHECK(0, "load 20072, 20002");
+        return;
+    }
+    sh_pose pa = {.scale = 0x1.8e96020ab6dbcp-7,
+                  .pos = {0x1.1e728ca790555p+3, 0x1.0d243a5ec8ed4p+4, 0x1.8b40bd375ea28p+0},
+                  .q = {-0x1.02079712b8babp-2, -0x1.d12f497c5e428p-2, 0x1.b3e158ef3e82fp-1, -0x1.2c39c4e949b76p-4}};
+    sh_pose pb = {.scale = 0x1.9b2186f91124bp-9,
+                  .pos = {0x1.1d9ef43b3fb11p+3, 0x1.0ee3288e52bf4p+4, 0x1.5d7edcffcb4fcp+1},
+                  .q = {0x1.ee896e7bcbca6p-4, 0x1.14fededda8678p-2, 0x1.ae469a847219cp-1, -0x1.d0c62cfb6bcbcp-2}};
+    sh_pair_body A, B;
+    sh_status st;
+    int ok = sh_pair_body_set(&A, ga.s, ga.ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb.s, gb.ps, &pb, &st) == SH_OK;
+    CHECK(ok, "poses");
+    sh_pair_ws *w = sh_pair_ws_alloc(15);
+    sh_proj_ws *pw = sh_proj_ws_alloc(15);
+    if (ok && w && pw) {
+        double size = fmax(A.radius, B.radius);
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, size);
+        o.d_contact = 0.0234448;    /* the simulator's: 2 x the step's relative motion */
+        o.both_sides = 1;
+        enum { MAXC = 16 };
+        sh_pair_contact c[MAXC];
+        int n = 0, bad_cert = 0, too_deep = 0;
+        double worst = 0;
+        CHECK(sh_pair_contacts(&A, &B, &o, MAXC, c, &n, w, &st) == SH_OK, "sh_pair_contacts");
+        for (int k = 0; k < n && k < MAXC; k++) {
+            if (!(c[k].grad <= 1e-8 * size))
+                bad_cert++;
+            /* a in B's body frame: x_b = R^T (x - pos) / scale + centroid */
+            double d[3], xb[3];
+            for (int i = 0; i < 3; i++) d[i] = c[k].a[i] - B.pose.pos[i];
+            for (int i = 0; i < 3; i++)
+                xb[i] = (B.R[i] * d[0] + B.R[3 + i] * d[1] + B.R[6 + i] * d[2]) / B.pose.scale + gb.s->mass.centroid[i];
+            sh_proj_opts po;
+            sh_proj_opts_default(&po);
+            po.global = 1;
+            sh_proj_result r;
+            sh_project_point(gb.s, gb.ix, xb, &po, &r, pw);
+            double excess = r.dist * B.pose.scale - c[k].gap;
+            worst = fmax(worst, excess);
+            if (!(excess <= 1e-9 * size))
+                too_deep++;
+        }
+        /* the pair touches at 1.3e-6 m; the three other minima lie below
+         * d_contact (1.0e-3, 9.8e-3, 1.6e-2 m): all four and nothing else */
+        CHECK(n == 4, "%d contacts (want the 4 minima)", n);
+        CHECK(n > 0 && fabs(c[0].gap - 1.31894e-06) < 1e-10 * size + 1e-11, "closest gap %.6g (want 1.31894e-06)", n ? c[0].gap : NAN);
+        CHECK(!bad_cert, "%d contacts with a certificate above 1e-8 size", bad_cert);
+        CHECK(!too_deep, "%d contacts deeper than their point lies in B (worst excess %.3g)", too_deep, worst);
+    }
+    sh_proj_ws_free(pw);
+    sh_pair_ws_free(w);
+    pref_free_grain(&ga);
+    pref_free_grain(&gb);
+}
+
 int main(void)
 {
     sh_init();
@@ -636,6 +709,7 @@ int main(void)
     RUN(test_block_cover);
     RUN(test_mixed_degrees);
     RUN(test_warm_seeds);
+    RUN(test_stalled_run);
     for (int i = 0; i < ngrain; i++)
         pref_free_grain(&G[i]);
     gsl_rng_free(rng);
