@@ -843,6 +843,25 @@ static void fill_contact(const nstate *s, int iters, int conv, sh_pair_contact *
     c->converged = conv && v3dot(s->A.n, s->B.n) < -0.5;
 }
 
+/* A converged contact is a common-normal pair: its certificate (the
+ * tangential residual |(a - b) x n|, fill_contact) is at rounding level,
+ * about 1e-15 size after the Newtons' 1e-9 rad steps (error ~ step^2) and
+ * below 1e-11 size after the nested minimisation.  A run that "converged"
+ * by stagnating (a tiny accepted step) away from a stationary pair has a
+ * residual of the order of its gap and reports a meaningless gap: in a
+ * 10,000-grain drop (bench_dda, step 917) such a run claimed a 0.29 m
+ * overlap of two grains 1.3 mm apart, and the position correction threw
+ * them 0.13 m apart.  1e-8 size rejects it with 3 orders of margin above
+ * the nested tolerance. */
+#define PAIR_CERT_TOL 1e-8
+
+/* clears c->converged when c's certificate is above PAIR_CERT_TOL size */
+static void cert_check(const sh_pair_body *A, const sh_pair_body *B, sh_pair_contact *c)
+{
+    if (c->converged && !(c->grad <= PAIR_CERT_TOL * fmax(A->radius, B->radius)))
+        c->converged = 0;
+}
+
 int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
                    const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
@@ -857,11 +876,13 @@ int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
     nstate s0 = s;
     int it = newton5(A, B, &s, o, &conv, w->ew);
     fill_contact(&s, it, conv, c);
+    cert_check(A, B, c);
     if (c->converged)
         return SH_OK;
     s = s0;
     it += newton4(A, B, 0, &s, o, &conv, w->ew);
     fill_contact(&s, it, conv, c);
+    cert_check(A, B, c);
     return SH_OK;
 }
 
@@ -1403,17 +1424,6 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         nested_fallback(A, B, s0, it + it2, o, c, w);
 }
 
-/* A converged contact is a common-normal pair: its certificate (the
- * tangential residual |(a - b) x n|, fill_contact) is at rounding level,
- * about 1e-15 size after the Newtons' 1e-9 rad steps (error ~ step^2) and
- * below 1e-11 size after the nested minimisation.  A run that "converged"
- * by stagnating (a tiny accepted step) away from a stationary pair has a
- * residual of the order of its gap and reports a meaningless gap: in a
- * 10,000-grain drop (bench_dda, step 917) such a run claimed a 0.29 m
- * overlap of two grains 1.3 mm apart, and the position correction threw
- * them 0.13 m apart.  1e-8 size rejects it with 3 orders of margin above
- * the nested tolerance. */
-#define PAIR_CERT_TOL 1e-8
 
 static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
                         double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w);
@@ -1422,8 +1432,7 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     solve_seed2(A, B, s0, val, tnear, o, c, w);
-    if (c->converged && !(c->grad <= PAIR_CERT_TOL * fmax(A->radius, B->radius)))
-        c->converged = 0;
+    cert_check(A, B, c);
 }
 
 static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
