@@ -850,7 +850,7 @@ static void fill_contact(const nstate *s, int iters, int conv, sh_pair_contact *
  * by stagnating (a tiny accepted step) away from a stationary pair has a
  * residual of the order of its gap and reports a meaningless gap: in a
  * 10,000-grain drop (bench_dda, step 917) such a run claimed a 0.29 m
- * overlap of two grains 1.3 mm apart, and the position correction threw
+ * overlap of two grains 1.3e-6 m apart, and the position correction threw
  * them 0.13 m apart.  1e-8 size rejects it with 3 orders of margin above
  * the nested tolerance. */
 #define PAIR_CERT_TOL 1e-8
@@ -1424,17 +1424,6 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         nested_fallback(A, B, s0, it + it2, o, c, w);
 }
 
-
-static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
-                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w);
-
-static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
-                       double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
-{
-    solve_seed2(A, B, s0, val, tnear, o, c, w);
-    cert_check(A, B, c);
-}
-
 static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
                         double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
@@ -1461,6 +1450,15 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
     s1.u[0] = c->ta; s1.u[1] = c->pa; s1.u[2] = c->tb; s1.u[3] = c->pb;
     if (!nested_fallback(A, B, &s1, c->iter, o, c, w))
         c->converged = 0;
+}
+
+/* Every seed's Newton runs, then the certificate: the only way a contact
+ * leaves the seed solver */
+static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
+                       double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
+{
+    solve_seed2(A, B, s0, val, tnear, o, c, w);
+    cert_check(A, B, c);
 }
 
 int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
