@@ -26,7 +26,13 @@ struct ccp_ws {
     double *tdir;       /* paper: 3 per contact, the fixed tangent */
     /* APGD: 3 per contact each (scaled forces z = r / sc, gradients) */
     double *x, *xo, *y, *gx, *gxo, *gy, *q0, *sc, *sfr;
+    /* cone (PGS): per contact and direction (n, t1, t2) the Jacobian rows
+     * and the scaled inverse-mass columns of both bodies, CCP_JAC doubles
+     * per contact (lib/ccp.c, pgs_rows), and the wall's velocity term */
+    double *jac, *joff;
+    double vwall[6];    /* stands in for a wall's velocity: stays zero */
 };
+#define CCP_JAC 72
 
 ccp_ws *ccp_ws_alloc(int cap, int nb)
 {
@@ -35,7 +41,8 @@ ccp_ws *ccp_ws_alloc(int cap, int nb)
         return NULL;
     w->cap = cap;
     w->nb = nb;
-    w->ddf = malloc((6 * (size_t)nb + 19 * (size_t)cap + 27 * (size_t)cap + 1) * sizeof(double));
+    w->ddf = malloc((6 * (size_t)nb + 19 * (size_t)cap + 27 * (size_t)cap + (CCP_JAC + 3) * (size_t)cap + 1) *
+                    sizeof(double));
     if (!w->ddf) {
         free(w);
         return NULL;
@@ -58,6 +65,8 @@ ccp_ws *ccp_ws_alloc(int cap, int nb)
     w->q0 = w->gy + 3 * (size_t)cap;
     w->sc = w->q0 + 3 * (size_t)cap;
     w->sfr = w->sc + 3 * (size_t)cap;
+    w->jac = w->sfr + 3 * (size_t)cap;
+    w->joff = w->jac + CCP_JAC * (size_t)cap;
     return w;
 }
 
@@ -224,13 +233,80 @@ static void work_terms(ccp_problem *pr, const ccp_ws *w, ccp_result *res)
     }
 }
 
+/* The rows of contact c for PGS, CCP_JAC doubles: per direction e in
+ * (n, t1, t2) four 6-vectors, J_A = (e, r_A x e) and M_A = h (m_A^-1 e,
+ * I_A^-1 (r_A x e)), then J_B, M_B the same for B (zero for a wall or a
+ * body of infinite mass).  The relative displacement along e is
+ * J_A . v_A - J_B . v_B + off_e (off_e: minus the wall's velocity along e),
+ * a force increment dp along e adds dp M_A to v_A and -dp M_B to v_B, and
+ * the diagonal Delassus entry is J_A . M_A + J_B . M_B: the arithmetic of
+ * rel_disp, apply_force and delassus above, with the cross products and
+ * the 3x3 products done once per step instead of in every sweep. */
+static void pgs_rows(const ccp_problem *pr, const dda_contact *c, double *J, double *off)
+{
+    const double *dir[3] = {c->n, c->t1, c->t2};
+    for (int d = 0; d < 3; d++) {
+        const double *e = dir[d];
+        double *ja = J + 24 * d, *ma = ja + 6, *jb = ja + 12, *mb = ja + 18;
+        for (int k = 0; k < 3; k++) ja[k] = e[k];
+        cross3(c->ra, e, ja + 3);
+        double fa = pr->h * pr->inv_mass[c->a];
+        if (fa > 0) {
+            double t[3];
+            matvec(pr->Iw_inv + 9 * c->a, ja + 3, t);
+            for (int k = 0; k < 3; k++) {
+                ma[k] = fa * e[k];
+                ma[3 + k] = pr->h * t[k];
+            }
+        } else {
+            memset(ma, 0, 6 * sizeof *ma);
+        }
+        off[d] = 0;
+        if (c->b >= 0) {
+            for (int k = 0; k < 3; k++) jb[k] = e[k];
+            cross3(c->rb, e, jb + 3);
+            double fb = pr->h * pr->inv_mass[c->b];
+            if (fb > 0) {
+                double t[3];
+                matvec(pr->Iw_inv + 9 * c->b, jb + 3, t);
+                for (int k = 0; k < 3; k++) {
+                    mb[k] = fb * e[k];
+                    mb[3 + k] = pr->h * t[k];
+                }
+            } else {
+                memset(mb, 0, 6 * sizeof *mb);
+            }
+        } else {
+            memset(jb, 0, 12 * sizeof *jb);
+            if (pr->wall_vel)
+                off[d] = -dot3(e, pr->wall_vel + 3 * (-1 - c->b));
+        }
+    }
+}
+
+static inline double dot6(const double *a, const double *b)
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
+}
+
+static inline void axpy6(double s, const double *x, double *y)
+{
+    for (int k = 0; k < 6; k++)
+        y[k] += s * x[k];
+}
+
 int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
 {
     memset(res, 0, sizeof *res);
+    memset(w->vwall, 0, sizeof w->vwall);
     for (int k = 0; k < pr->nc; k++) {
         dda_contact *c = &pr->c[k];
-        c->Wn = delassus(pr, c, c->n);
-        c->Wt = c->rows == 3 ? 0.5 * (delassus(pr, c, c->t1) + delassus(pr, c, c->t2)) : 0.0;
+        double *J = w->jac + CCP_JAC * (size_t)k;
+        pgs_rows(pr, c, J, w->joff + 3 * (size_t)k);
+        c->Wn = dot6(J, J + 6) + dot6(J + 12, J + 18);
+        c->Wt = c->rows == 3 ? 0.5 * (dot6(J + 24, J + 30) + dot6(J + 36, J + 42) +
+                                      dot6(J + 48, J + 54) + dot6(J + 60, J + 66))
+                             : 0.0;
     }
     warm_start(pr);
     int it = 0, conv = pr->nc == 0;
@@ -242,18 +318,22 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
             dda_contact *c = &pr->c[k];
             if (!(c->Wn > 0))
                 continue;
-            double gn = c->bias + rel_disp(pr, c, c->n);
+            const double *J = w->jac + CCP_JAC * (size_t)k, *off = w->joff + 3 * (size_t)k;
+            double *va = pr->v + 6 * c->a, *vb = c->b >= 0 ? pr->v + 6 * c->b : w->vwall;
+            double gn = c->bias + (dot6(J, va) - dot6(J + 12, vb) + off[0]);
             double pn = c->p[0] - pr->omega * gn / c->Wn;
             if (pn < 0) pn = 0;
             double dpn = pn - c->p[0];
             double r = fabs(dpn) * c->Wn;
             if (dpn != 0) {
-                double F[3] = {dpn * c->n[0], dpn * c->n[1], dpn * c->n[2]};
-                apply_force(pr, c, F);
+                axpy6(dpn, J + 6, va);
+                axpy6(-dpn, J + 18, vb);
                 c->p[0] = pn;
             }
             if (c->rows == 3 && c->Wt > 0) {
-                double y1 = rel_disp(pr, c, c->t1), y2 = rel_disp(pr, c, c->t2);
+                const double *J1 = J + 24, *J2 = J + 48;
+                double y1 = dot6(J1, va) - dot6(J1 + 12, vb) + off[1];
+                double y2 = dot6(J2, va) - dot6(J2 + 12, vb) + off[2];
                 double q1 = c->p[1] - y1 / c->Wt, q2 = c->p[2] - y2 / c->Wt;
                 double lim = c->coh + c->mu * c->p[0], l = sqrt(q1 * q1 + q2 * q2);
                 if (l > lim) {
@@ -263,9 +343,10 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
                 }
                 double d1 = q1 - c->p[1], d2 = q2 - c->p[2];
                 if (d1 != 0 || d2 != 0) {
-                    double F[3];
-                    for (int j = 0; j < 3; j++) F[j] = d1 * c->t1[j] + d2 * c->t2[j];
-                    apply_force(pr, c, F);
+                    for (int j = 0; j < 6; j++) {
+                        va[j] += d1 * J1[6 + j] + d2 * J2[6 + j];
+                        vb[j] -= d1 * J1[18 + j] + d2 * J2[18 + j];
+                    }
                     c->p[1] = q1;
                     c->p[2] = q2;
                 }
