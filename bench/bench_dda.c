@@ -133,7 +133,7 @@ static double cpu_now(void)
 }
 
 typedef struct tally {
-    long steps, contacts, iters, warm_runs, warm_found;
+    long steps, contacts, active, iters, warm_runs, warm_found;
     double el, cpu, ov, res_max, endov;
     int failed;
 } tally;
@@ -153,6 +153,7 @@ static void run(sim *x, int steps, tally *t)
         }
         t->steps++;
         t->contacts += ss.n_contacts;
+        t->active += ss.n_active;
         t->iters += ss.iterations;
         t->warm_runs += ss.warm_runs;
         t->warm_found += ss.warm_found;
@@ -208,10 +209,10 @@ int main(int argc, char **argv)
     printf("## DDA: real grains settling in a box (N = 15, dt = 1 ms)\n\n");
     printf("machine: %s, %d threads (narrow phase in parallel; the solvers are serial)%s\n\n", cpu, threads,
            full ? "" : "; quick run (bench_dda --full: 1000 steps below 10,000 grains)");
-    printf("| grains | solver | steps | time (s) | steps/s | ratio to paper | contacts/step | µs per contact-step | "
+    printf("| grains | solver | steps | time (s) | steps/s | ratio to paper | contacts/step | active/step | µs per contact-step | "
            "solver iterations/step | largest overlap / r_min | largest linearised end overlap / r_min | "
            "warm-seed Newton runs/step | contacts found only by warm seeds |\n"
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     int ns[4] = {10, 100, 1000, 10000};
     for (int t = 0; t < 4; t++) {
         int n = ns[t];
@@ -245,8 +246,9 @@ int main(int argc, char **argv)
                 else snprintf(ratio, sizeof ratio, "— (other steps)");
             }
             if (n == 1000 && solver == SH_SOLVER_PGS && !one_sided) t1000 = ty.el, c1000 = ty.cpu;
-            printf("| %d | %s%s | %ld%s | %.2f | %.1f | %s | %.1f | %.2f | %.1f | %.2g | %.2g | %.2f | %ld |\n", n, sname[solver],
+            printf("| %d | %s%s | %ld%s | %.2f | %.1f | %s | %.1f | %.1f | %.2f | %.1f | %.2g | %.2g | %.2f | %ld |\n", n, sname[solver],
                    one_sided ? ", one-sided search" : "", ty.steps, ty.failed ? " (failed)" : "", ty.el, sps, ratio, (double)ty.contacts / ty.steps,
+                   (double)ty.active / ty.steps,
                    ty.contacts ? ty.el * 1e6 / ty.contacts : 0.0, (double)ty.iters / ty.steps, ty.ov / rmin,
                    ty.endov / rmin, (double)ty.warm_runs / ty.steps, ty.warm_found);
             fflush(stdout);
@@ -255,7 +257,7 @@ int main(int argc, char **argv)
         sh_scene_free(sc);
         if (n == 1000)
             printf("| | 1000 grains × 1000 steps, default: %.1f s wall, %.1f s CPU of the 2 threads "
-                   "(issue 6: ≤ 60 s wall) | | | | | | | | | | | |\n",
+                   "(issue 6: ≤ 60 s wall) | | | | | | | | | | | | |\n",
                    t1000, c1000);
     }
     }

@@ -606,8 +606,16 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
                 for (int c = 0; c < 3; c++) du[c] = w->ddf[6 * a + c] - (d->moving ? d->vel[c] * dt : 0.0);
                 rel = norm3(du) + norm3(w->ddf + 6 * a + 3) * m->r_out[a];
             }
-            o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + 0.05 * m->size_min;
-            o.max_pen = fmax(o.max_pen, 10 * m->d_overlap);
+            /* detection distance: twice the predicted relative motion plus
+             * the broad phase's floor (1 % of the smallest inner radius, for
+             * what the force-free prediction misses); searched penetration:
+             * 2 % of the pair's size, at least 20 x the overlap warning
+             * threshold (the deepest overlap of any bench drop is 1.3 % of
+             * r_min).  Both were 5 % until 2026-12-19: the same contacts
+             * that matter and the same largest overlaps, at 1.7x the cost
+             * (docs/DDA.md, "Detection distance"). */
+            o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + floor_d;
+            o.max_pen = fmax(0.02 * size, 20 * m->d_overlap);
             o.both_sides = m->both_sides;
             int n = 0, rc;
             /* the full search every step, at this step's d_contact.  The
