@@ -330,7 +330,10 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
                 axpy6(-dpn, J + 18, vb);
                 c->p[0] = pn;
             }
-            if (c->rows == 3 && c->Wt > 0) {
+            /* without normal force, cohesion or tangential force the disc
+             * has radius 0 and the update below is exactly zero: skip it
+             * (an open speculative contact, half of a pile's contacts) */
+            if (c->rows == 3 && c->Wt > 0 && (c->p[0] > 0 || c->coh > 0 || c->p[1] != 0 || c->p[2] != 0)) {
                 const double *J1 = J + 24, *J2 = J + 48;
                 double y1 = dot6(J1, va) - dot6(J1 + 12, vb) + off[1];
                 double y2 = dot6(J2, va) - dot6(J2 + 12, vb) + off[2];
