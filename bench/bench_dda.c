@@ -361,7 +361,9 @@ int main(int argc, char **argv)
         size_t mb = INUSE(a1) - INUSE(a0), sb = INUSE(a2) - INUSE(a1), wb = INUSE(a3) - INUSE(a2);
 #undef INUSE
         size_t seed_b = sizeof(sh_pair_warm) + 2 * sizeof(int);
-        size_t per_contact = sizeof(dda_contact) * (1 + (size_t)threads) + sizeof(dda_cache) + seed_b + 46 * sizeof(double);
+        /* solver arrays per contact of capacity (lib/ccp.c, ccp_ws_alloc): 19 +
+         * 27 doubles, and CCP_JAC (38) + 3 for the PGS rows */
+        size_t per_contact = sizeof(dda_contact) * (1 + (size_t)threads) + sizeof(dda_cache) + seed_b + 87 * sizeof(double);
         printf("\n## DDA memory (%d grains, 8 shapes, capacity %d contacts = 64 per grain, %d threads)\n\n", n,
                m->max_contacts, threads);
         printf("| part | bytes (measured, mallinfo2) | per grain |\n|---|---|---|\n");
@@ -369,7 +371,7 @@ int main(int argc, char **argv)
         printf("| state (poses, velocities, warm-start force cache, warm seeds) | %zu | %.0f |\n", sb, (double)sb / n);
         printf("| workspace (contact buffers, solver, narrow phase) | %zu | %.0f |\n", wb, (double)wb / n);
         printf("\nPer contact of capacity: %zu B (contact record %zu B × (1 + %d thread buffers), warm-start "
-               "cache %zu B and narrow-phase warm seed %zu B in the state, solver arrays 46 doubles); the "
+               "cache %zu B and narrow-phase warm seed %zu B in the state, solver arrays 87 doubles: 46 for the paper and APGD solvers, 41 for the PGS rows); the "
                "contact capacity accounts for %.0f %% of state + workspace.\n",
                per_contact, sizeof(dda_contact), threads, sizeof(dda_cache), seed_b,
                100.0 * per_contact * m->max_contacts / (double)(wb + sb));

@@ -26,13 +26,13 @@ struct ccp_ws {
     double *tdir;       /* paper: 3 per contact, the fixed tangent */
     /* APGD: 3 per contact each (scaled forces z = r / sc, gradients) */
     double *x, *xo, *y, *gx, *gxo, *gy, *q0, *sc, *sfr;
-    /* cone (PGS): per contact and direction (n, t1, t2) the Jacobian rows
-     * and the scaled inverse-mass columns of both bodies, CCP_JAC doubles
-     * per contact (lib/ccp.c, pgs_rows), and the wall's velocity term */
+    /* cone (PGS): per contact the rotational Jacobian rows and scaled
+     * inverse-inertia columns of both bodies for n, t1, t2, CCP_JAC doubles
+     * (lib/ccp.c, pgs_rows), and the wall's velocity term (3) */
     double *jac, *joff;
     double vwall[6];    /* stands in for a wall's velocity: stays zero */
 };
-#define CCP_JAC 72
+#define CCP_JAC 38
 
 ccp_ws *ccp_ws_alloc(int cap, int nb)
 {
@@ -233,66 +233,60 @@ static void work_terms(ccp_problem *pr, const ccp_ws *w, ccp_result *res)
     }
 }
 
-/* The rows of contact c for PGS, CCP_JAC doubles: per direction e in
- * (n, t1, t2) four 6-vectors, J_A = (e, r_A x e) and M_A = h (m_A^-1 e,
- * I_A^-1 (r_A x e)), then J_B, M_B the same for B (zero for a wall or a
- * body of infinite mass).  The relative displacement along e is
- * J_A . v_A - J_B . v_B + off_e (off_e: minus the wall's velocity along e),
- * a force increment dp along e adds dp M_A to v_A and -dp M_B to v_B, and
- * the diagonal Delassus entry is J_A . M_A + J_B . M_B: the arithmetic of
- * rel_disp, apply_force and delassus above, with the cross products and
- * the 3x3 products done once per step instead of in every sweep. */
+/* The rows of contact c for PGS, CCP_JAC doubles: J[0], J[1] = h m_A^-1,
+ * h m_B^-1 (0 for a wall or a body of infinite mass), then per direction e
+ * in (n, t1, t2) twelve: r_A x e, h I_A^-1 (r_A x e), r_B x e,
+ * h I_B^-1 (r_B x e) (zero for a wall).  The relative displacement along e
+ * is e . (v_A - v_B) + (r_A x e) . w_A - (r_B x e) . w_B + off_e (off_e:
+ * minus the wall's velocity along e); a force increment dp along e adds
+ * dp (h m_A^-1 e, h I_A^-1 (r_A x e)) to body A and subtracts the same of
+ * B; the diagonal Delassus entry is h m_A^-1 + (r_A x e) . h I_A^-1
+ * (r_A x e) + the same of B.  This is the arithmetic of rel_disp,
+ * apply_force and delassus above, with the cross products and the 3x3
+ * products done once per step instead of in every sweep. */
 static void pgs_rows(const ccp_problem *pr, const dda_contact *c, double *J, double *off)
 {
     const double *dir[3] = {c->n, c->t1, c->t2};
+    double fa = pr->h * pr->inv_mass[c->a], fb = c->b >= 0 ? pr->h * pr->inv_mass[c->b] : 0.0;
+    J[0] = fa > 0 ? fa : 0.0;
+    J[1] = fb > 0 ? fb : 0.0;
     for (int d = 0; d < 3; d++) {
         const double *e = dir[d];
-        double *ja = J + 24 * d, *ma = ja + 6, *jb = ja + 12, *mb = ja + 18;
-        for (int k = 0; k < 3; k++) ja[k] = e[k];
-        cross3(c->ra, e, ja + 3);
-        double fa = pr->h * pr->inv_mass[c->a];
+        double *ra = J + 2 + 12 * d, *wa = ra + 3, *rb = ra + 6, *wb = ra + 9;
+        cross3(c->ra, e, ra);
         if (fa > 0) {
-            double t[3];
-            matvec(pr->Iw_inv + 9 * c->a, ja + 3, t);
-            for (int k = 0; k < 3; k++) {
-                ma[k] = fa * e[k];
-                ma[3 + k] = pr->h * t[k];
-            }
+            matvec(pr->Iw_inv + 9 * c->a, ra, wa);
+            for (int k = 0; k < 3; k++) wa[k] *= pr->h;
         } else {
-            memset(ma, 0, 6 * sizeof *ma);
+            wa[0] = wa[1] = wa[2] = 0.0;
         }
         off[d] = 0;
         if (c->b >= 0) {
-            for (int k = 0; k < 3; k++) jb[k] = e[k];
-            cross3(c->rb, e, jb + 3);
-            double fb = pr->h * pr->inv_mass[c->b];
+            cross3(c->rb, e, rb);
             if (fb > 0) {
-                double t[3];
-                matvec(pr->Iw_inv + 9 * c->b, jb + 3, t);
-                for (int k = 0; k < 3; k++) {
-                    mb[k] = fb * e[k];
-                    mb[3 + k] = pr->h * t[k];
-                }
+                matvec(pr->Iw_inv + 9 * c->b, rb, wb);
+                for (int k = 0; k < 3; k++) wb[k] *= pr->h;
             } else {
-                memset(mb, 0, 6 * sizeof *mb);
+                wb[0] = wb[1] = wb[2] = 0.0;
             }
         } else {
-            memset(jb, 0, 12 * sizeof *jb);
+            memset(rb, 0, 6 * sizeof *rb);
             if (pr->wall_vel)
                 off[d] = -dot3(e, pr->wall_vel + 3 * (-1 - c->b));
         }
     }
 }
 
-static inline double dot6(const double *a, const double *b)
+/* relative displacement along e from the rows R (12 doubles) of e */
+static inline double pgs_y(const double *e, const double *R, const double *va, const double *vb)
 {
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
+    return (e[0] * (va[0] - vb[0]) + e[1] * (va[1] - vb[1]) + e[2] * (va[2] - vb[2])) +
+           (R[0] * va[3] + R[1] * va[4] + R[2] * va[5]) - (R[6] * vb[3] + R[7] * vb[4] + R[8] * vb[5]);
 }
 
-static inline void axpy6(double s, const double *x, double *y)
+static inline double pgs_w(const double *J, const double *R)
 {
-    for (int k = 0; k < 6; k++)
-        y[k] += s * x[k];
+    return J[0] + J[1] + dot3(R, R + 3) + dot3(R + 6, R + 9);
 }
 
 int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
@@ -303,10 +297,8 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
         dda_contact *c = &pr->c[k];
         double *J = w->jac + CCP_JAC * (size_t)k;
         pgs_rows(pr, c, J, w->joff + 3 * (size_t)k);
-        c->Wn = dot6(J, J + 6) + dot6(J + 12, J + 18);
-        c->Wt = c->rows == 3 ? 0.5 * (dot6(J + 24, J + 30) + dot6(J + 36, J + 42) +
-                                      dot6(J + 48, J + 54) + dot6(J + 60, J + 66))
-                             : 0.0;
+        c->Wn = pgs_w(J, J + 2);
+        c->Wt = c->rows == 3 ? 0.5 * (pgs_w(J, J + 14) + pgs_w(J, J + 26)) : 0.0;
     }
     warm_start(pr);
     int it = 0, conv = pr->nc == 0;
@@ -320,23 +312,29 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
                 continue;
             const double *J = w->jac + CCP_JAC * (size_t)k, *off = w->joff + 3 * (size_t)k;
             double *va = pr->v + 6 * c->a, *vb = c->b >= 0 ? pr->v + 6 * c->b : w->vwall;
-            double gn = c->bias + (dot6(J, va) - dot6(J + 12, vb) + off[0]);
+            const double *Rn = J + 2;
+            double gn = c->bias + (pgs_y(c->n, Rn, va, vb) + off[0]);
             double pn = c->p[0] - pr->omega * gn / c->Wn;
             if (pn < 0) pn = 0;
             double dpn = pn - c->p[0];
             double r = fabs(dpn) * c->Wn;
             if (dpn != 0) {
-                axpy6(dpn, J + 6, va);
-                axpy6(-dpn, J + 18, vb);
+                double sa = dpn * J[0], sb = dpn * J[1];
+                for (int j = 0; j < 3; j++) {
+                    va[j] += sa * c->n[j];
+                    va[3 + j] += dpn * Rn[3 + j];
+                    vb[j] -= sb * c->n[j];
+                    vb[3 + j] -= dpn * Rn[9 + j];
+                }
                 c->p[0] = pn;
             }
             /* without normal force, cohesion or tangential force the disc
              * has radius 0 and the update below is exactly zero: skip it
              * (an open speculative contact, half of a pile's contacts) */
             if (c->rows == 3 && c->Wt > 0 && (c->p[0] > 0 || c->coh > 0 || c->p[1] != 0 || c->p[2] != 0)) {
-                const double *J1 = J + 24, *J2 = J + 48;
-                double y1 = dot6(J1, va) - dot6(J1 + 12, vb) + off[1];
-                double y2 = dot6(J2, va) - dot6(J2 + 12, vb) + off[2];
+                const double *R1 = J + 14, *R2 = J + 26;
+                double y1 = pgs_y(c->t1, R1, va, vb) + off[1];
+                double y2 = pgs_y(c->t2, R2, va, vb) + off[2];
                 double q1 = c->p[1] - y1 / c->Wt, q2 = c->p[2] - y2 / c->Wt;
                 double lim = c->coh + c->mu * c->p[0], l = sqrt(q1 * q1 + q2 * q2);
                 if (l > lim) {
@@ -346,9 +344,12 @@ int ccp_solve_cone(ccp_problem *pr, ccp_ws *w, ccp_result *res)
                 }
                 double d1 = q1 - c->p[1], d2 = q2 - c->p[2];
                 if (d1 != 0 || d2 != 0) {
-                    for (int j = 0; j < 6; j++) {
-                        va[j] += d1 * J1[6 + j] + d2 * J2[6 + j];
-                        vb[j] -= d1 * J1[18 + j] + d2 * J2[18 + j];
+                    for (int j = 0; j < 3; j++) {
+                        double F = d1 * c->t1[j] + d2 * c->t2[j];
+                        va[j] += J[0] * F;
+                        va[3 + j] += d1 * R1[3 + j] + d2 * R2[3 + j];
+                        vb[j] -= J[1] * F;
+                        vb[3 + j] -= d1 * R1[9 + j] + d2 * R2[9 + j];
                     }
                     c->p[1] = q1;
                     c->p[2] = q2;
