@@ -344,6 +344,11 @@ PREF_FN void pref_reference(pref_ctx *c, const double boxB[6], double dcut, pref
  * each contact's own gap): separated 1e-6..1e-4, 1e-4..1e-2, 1e-2..0.3 x
  * size, and overlapping (g < 0, depth 1e-4..0.05). */
 #define PREF_NCLASS 4
+static double pref_d2(const double *x, const double *y)
+{
+    return (x[0] - y[0]) * (x[0] - y[0]) + (x[1] - y[1]) * (x[1] - y[1]) + (x[2] - y[2]) * (x[2] - y[2]);
+}
+
 static const char *const pref_class_name[PREF_NCLASS] __attribute__((unused)) = {
     "1e-6 .. 1e-4", "1e-4 .. 1e-2", "1e-2 .. 0.3", "overlap 1e-4 .. 0.05"};
 
@@ -528,6 +533,17 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
                     fprintf(stderr,
                             "#   pair %d: reference contact %d (gap %.3e, of %d) missed (api %d; target gap %.3e)\n",
                             k, r, rr.gap[r], rr.n, n, g);
+                if (verbose) {
+                    /* where it lies: distances (A's points) to the other
+                     * reference contacts and to the api's contacts */
+                    for (int q = 0; q < rr.n; q++)
+                        if (q != r)
+                            fprintf(stderr, "#     reference contact %d: gap %.3e at %.3e\n", q, rr.gap[q],
+                                    sqrt(pref_d2(rr.a[q], rr.a[r])));
+                    for (int q = 0; q < n; q++)
+                        fprintf(stderr, "#     api contact %d: gap %.3e at %.3e\n", q, cs[q].gap,
+                                sqrt(pref_d2(cs[q].a, rr.a[r])));
+                }
             } else {
                 double e = fabs(cs[hit].gap - rr.gap[r]);
                 st->emax_contact = pref_fmax_nan(st->emax_contact, e);
