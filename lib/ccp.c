@@ -244,6 +244,20 @@ static void work_terms(ccp_problem *pr, const ccp_ws *w, ccp_result *res)
  * (r_A x e) + the same of B.  This is the arithmetic of rel_disp,
  * apply_force and delassus above, with the cross products and the 3x3
  * products done once per step instead of in every sweep. */
+/* one body's rows for direction e: rx = r x e, wx = h I^-1 rx (zero when
+ * the body's mass is infinite, f = h m^-1 <= 0) */
+static void pgs_body_rows(const double *r, const double *e, double f, const double *Iw_inv, double h,
+                          double *rx, double *wx)
+{
+    cross3(r, e, rx);
+    if (f > 0) {
+        matvec(Iw_inv, rx, wx);
+        for (int k = 0; k < 3; k++) wx[k] *= h;
+    } else {
+        wx[0] = wx[1] = wx[2] = 0.0;
+    }
+}
+
 static void pgs_rows(const ccp_problem *pr, const dda_contact *c, double *J, double *off)
 {
     const double *dir[3] = {c->n, c->t1, c->t2};
@@ -252,23 +266,11 @@ static void pgs_rows(const ccp_problem *pr, const dda_contact *c, double *J, dou
     J[1] = fb > 0 ? fb : 0.0;
     for (int d = 0; d < 3; d++) {
         const double *e = dir[d];
-        double *ra = J + 2 + 12 * d, *wa = ra + 3, *rb = ra + 6, *wb = ra + 9;
-        cross3(c->ra, e, ra);
-        if (fa > 0) {
-            matvec(pr->Iw_inv + 9 * c->a, ra, wa);
-            for (int k = 0; k < 3; k++) wa[k] *= pr->h;
-        } else {
-            wa[0] = wa[1] = wa[2] = 0.0;
-        }
+        double *ra = J + 2 + 12 * d, *rb = ra + 6;
+        pgs_body_rows(c->ra, e, fa, pr->Iw_inv + 9 * c->a, pr->h, ra, ra + 3);
         off[d] = 0;
         if (c->b >= 0) {
-            cross3(c->rb, e, rb);
-            if (fb > 0) {
-                matvec(pr->Iw_inv + 9 * c->b, rb, wb);
-                for (int k = 0; k < 3; k++) wb[k] *= pr->h;
-            } else {
-                wb[0] = wb[1] = wb[2] = 0.0;
-            }
+            pgs_body_rows(c->rb, e, fb, pr->Iw_inv + 9 * c->b, pr->h, rb, rb + 3);
         } else {
             memset(rb, 0, 6 * sizeof *rb);
             if (pr->wall_vel)
