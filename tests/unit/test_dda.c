@@ -336,7 +336,9 @@ static void test_rest_on_plane(void)
 }
 
 /* Tilted gravity = inclined plane at alpha. */
-static void incline(double mu, double alpha, double *acc, double *drift, double *max_ov)
+/* settle, tilt gravity by alpha, run 200 steps, then n more: acceleration
+ * over the n steps, drift over all 200 + n */
+static void incline(double mu, double alpha, int n, double *acc, double *drift, double *max_ov)
 {
     run r;
     sh_scene *sc;
@@ -353,7 +355,7 @@ static void incline(double mu, double alpha, double *acc, double *drift, double 
     run_steps(&r2, 200, max_ov); /* let the sliding start */
     double v1 = sh_dda_state_vel(r.s)[0], t1 = sh_dda_state_time(r.s);
     double xa = sh_dda_state_pos(r.s)[0];
-    run_steps(&r2, 1000, max_ov);
+    run_steps(&r2, n, max_ov);
     double v2 = sh_dda_state_vel(r.s)[0], t2 = sh_dda_state_time(r.s);
     *acc = (v2 - v1) / (t2 - t1);
     *drift = fabs(sh_dda_state_pos(r.s)[0] - x0);
@@ -369,17 +371,18 @@ static void test_incline_slide_and_stick(void)
     double alpha = 10 * M_PI / 180, acc, drift, ov = 0;
     /* 10 degrees: the settled grain's support triangle keeps it from
      * tipping (at 20 degrees this grain topples over) */
-    incline(0.1, alpha, &acc, &drift, &ov);
+    incline(0.1, alpha, 1000, &acc, &drift, &ov);
     double want = 9.81 * (sin(alpha) - 0.1 * cos(alpha));
     /* the bar: a = g (sin a - mu cos a) within 1 % */
     CHECK(fabs(acc - want) <= 0.01 * want, "sliding acceleration %.6g vs %.6g", acc, want);
     fprintf(stderr, "# incline 10 deg, mu 0.1: a = %.6g m/s^2 (analytic %.6g, rel err %.2g)\n", acc, want,
             fabs(acc - want) / want);
-    incline(0.3, alpha, &acc, &drift, &ov);
-    /* mu = 0.3 > tan(10 deg) = 0.176: sticks; the bar is 1e-9 m drift */
+    incline(0.3, alpha, 9800, &acc, &drift, &ov);
+    /* mu = 0.3 > tan(10 deg) = 0.176: sticks; the issue's bar is 1e-9 m drift
+     * over 10^4 steps (200 + 9800 after the tilt) */
     CHECK(drift <= 1e-9, "sticking grain drifted %.3g m", drift);
     CHECK(ov <= 1e-3, "largest overlap %.3g m", ov);
-    fprintf(stderr, "# incline 10 deg, mu 0.3: drift %.2g m over 1.2 s\n", drift);
+    fprintf(stderr, "# incline 10 deg, mu 0.3: drift %.2g m over 10^4 steps (10 s)\n", drift);
 }
 
 static void two_grain_scene(sh_scene **scp)
