@@ -213,6 +213,9 @@ int main(int argc, char **argv)
         goto done;
     }
     double t0 = now(), tlast = t0, max_ov = 0;
+    /* the step of the trajectory's last frame (a restart's file starts
+     * after the checkpoint's step); a failed step is never written */
+    long last_frame = d.restart ? -1 : sh_dda_state_step(s);
     long done_steps = 0, warm_found = 0;
     int ov_warned = 0;
     const char *fail_msg = NULL;
@@ -236,6 +239,7 @@ int main(int argc, char **argv)
                 fail_msg = st.msg;
                 break;
             }
+            last_frame = k;
         }
         if (d.checkpoint && ck_every > 0 && k % ck_every == 0 &&
             (rc = sh_dda_checkpoint_write(d.checkpoint, m, s, &st))) {
@@ -258,7 +262,10 @@ int main(int argc, char **argv)
     if (fail_msg) {
         char msg[SH_STATUS_MSG_LEN];
         snprintf(msg, sizeof msg, "%s", fail_msg);
-        exit_code = cli_error(&c, scene_path, "%s (trajectory kept up to step %ld)", msg, sh_dda_state_step(s));
+        if (last_frame >= 0)
+            exit_code = cli_error(&c, scene_path, "%s (trajectory kept up to step %ld)", msg, last_frame);
+        else
+            exit_code = cli_error(&c, scene_path, "%s (trajectory has no frame)", msg);
         sh_status st2;
         if (sh_traj_close(t, msg, &st2))
             cli_status(&c, c.output, &st2);

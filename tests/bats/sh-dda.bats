@@ -71,6 +71,32 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     [ "$(h5val t.h5 "len(f['frames/step'])")" -ge 1 ]
 }
 
+@test "sh-dda: a contact solver that does not converge stops with exit 1 and keeps the frames before it" {
+    # one PGS sweep cannot settle the impact near step 260: the residual is
+    # above the 1e-4 r_min per step the simulator accepts from a capped solver
+    make_scene 400
+    run "$SH_BIN/sh-dda" -q scene.h5 --max-iter 1 -o t.h5
+    assert_failure 1
+    assert_output --partial "scene.h5: step "
+    assert_output --partial "contact solver did not converge in 1 iterations"
+    # the message names the trajectory's last frame, and the file ends there
+    last=$(printf '%s' "$output" | sed -n 's/.*trajectory kept up to step \([0-9]*\)).*/\1/p')
+    [ -n "$last" ]
+    [ "$(h5val t.h5 "int(f['frames/step'][-1])")" = "$last" ]
+    run h5val t.h5 "f.attrs['status']"
+    assert_output --partial "did not converge"
+}
+
+@test "sh-dda: a checkpoint with a NaN in the state is refused with exit 1 and no output" {
+    make_scene 400
+    "$SH_BIN/sh-dda" -q scene.h5 --steps 300 --checkpoint ck.h5 -o first.h5
+    "$PYTHON" -c "import h5py, numpy as np; f = h5py.File('ck.h5', 'r+'); v = f['vel'][...]; v.flat[0] = np.nan; f['vel'][...] = v"
+    run "$SH_BIN/sh-dda" -q scene.h5 --restart ck.h5 -o second.h5
+    assert_failure 1
+    assert_output --partial "ck.h5: checkpoint holds non-finite values"
+    [ ! -e second.h5 ]
+}
+
 @test "sh-dda: --restart from a checkpoint is bit-identical to a straight run" {
     make_scene 600
     "$SH_BIN/sh-dda" -q scene.h5 --output-every 50 -o straight.h5
