@@ -60,6 +60,20 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     assert_success
 }
 
+@test "sh-dda: progress on stderr (steps/s, contacts, largest overlap, energy), none with -q" {
+    make_scene 300
+    run "$SH_BIN/sh-dda" scene.h5 -o t.h5
+    assert_success
+    assert_output --partial "sh-dda: step 300/300"
+    assert_output --partial "steps/s"
+    assert_output --partial "contacts "
+    assert_output --partial "overlap max "
+    assert_output --partial "energy "
+    run "$SH_BIN/sh-dda" -q --force scene.h5 -o t.h5
+    assert_success
+    assert_output ""
+}
+
 @test "sh-dda: a time step too large stops with exit 1 and keeps the trajectory so far" {
     make_scene 100
     run "$SH_BIN/sh-dda" -q scene.h5 --dt 0.5 -o t.h5
