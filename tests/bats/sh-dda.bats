@@ -74,6 +74,21 @@ h5val() { # h5val FILE EXPR : evaluate a python expression on h5py file f
     assert_output ""
 }
 
+@test "sh-dda: an overlap above --d-overlap is warned about once, and the run goes on" {
+    make_scene 400
+    # the impact near step 260 leaves overlaps of ~1e-6 m: far above 1e-12 m
+    run "$SH_BIN/sh-dda" scene.h5 --d-overlap 1e-12 -o t.h5
+    assert_success
+    assert_output --partial "scene.h5: warning: step "
+    assert_output --partial "exceeds d_overlap 1e-12 m"
+    [ "$(printf '%s\n' "$output" | grep -c 'exceeds d_overlap')" = 1 ]
+    [ "$(h5val t.h5 "int(f['frames/step'][-1])")" = 400 ]
+    # at the default threshold (1e-3 of the smallest radius) this run warns of nothing
+    run "$SH_BIN/sh-dda" --force scene.h5 -o t.h5
+    assert_success
+    refute_output --partial "exceeds d_overlap"
+}
+
 @test "sh-dda: a time step too large stops with exit 1 and keeps the trajectory so far" {
     make_scene 100
     run "$SH_BIN/sh-dda" -q scene.h5 --dt 0.5 -o t.h5
