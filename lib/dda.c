@@ -612,7 +612,7 @@ int sh_dda_step(const sh_dda_model *m, sh_dda_state *s, sh_dda_ws *w,
              * 2 % of the pair's size, at least 20 x the overlap warning
              * threshold (the deepest overlap of any bench drop is 1.3 % of
              * r_min).  Both were 5 % until 2026-12-19: the same contacts
-             * that matter and the same largest overlaps, at 1.7x the cost
+             * that matter and the same largest overlaps, at 1.25-1.7x the cost
              * (docs/DDA.md, "Detection distance"). */
             o.d_contact = isfinite(m->d_contact) ? fmax(m->d_contact, 2.0 * rel) : 2.0 * rel + floor_d;
             o.max_pen = fmax(0.02 * size, 20 * m->d_overlap);
