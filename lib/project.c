@@ -682,14 +682,20 @@ static int tr_step(double E, double F, double G, double H00, double H01,
 
 /* Newton from (chart, t, ph); sp0 (may be NULL) is the order-2 surface point
  * there, precomputed (index vertices: then (t, ph) is canonical and away from
- * the chart's poles). */
-static int newton_local(const sh_shape *s, const double p[3], int chart,
-                        double t, double ph, const sh_surf_point *sp0,
-                        const sh_proj_opts *o, double scale,
-                        sh_proj_result *r, sh_eval_ws *ev)
+ * the chart's poles).  A run with stop_above < INFINITY (the basin check's
+ * extra runs) is abandoned -- r->dist = INFINITY, not converged -- once its
+ * model at a positive-definite iterate says it cannot end below stop_above:
+ * model minimum f - pred, less the last accepted step's model error
+ * |actual - predicted decrease|, still >= stop_above^2 / 2. */
+static int newton_run(const sh_shape *s, const double p[3], int chart,
+                      double t, double ph, const sh_surf_point *sp0,
+                      const sh_proj_opts *o, double scale, double stop_above,
+                      sh_proj_result *r, sh_eval_ws *ev)
 {
     sh_surf_point sp, tr;
-    int it = 0, conv = 0;
+    int it = 0, conv = 0, abandoned = 0;
+    double merr = INFINITY;     /* |actual - predicted| decrease of the last step */
+    const double fstop = stop_above < INFINITY ? 0.5 * stop_above * stop_above : INFINITY;
     const double tol = o->tol * scale;
     if (sp0) {
         sp = *sp0;
@@ -735,6 +741,10 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
                H11 = G + dot(rv, sp.xpp);
         double d0, d1, pred;
         int pd = tr_step(E, F, G, H00, H01, H11, g0, g1, trust, &d0, &d1, &pred);
+        if (pd && f - pred - merr >= fstop) {
+            abandoned = 1;
+            break;
+        }
         double sl = sqrt(fmax(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
         double dmax = fmax(fabs(d0), fabs(d1));
         if (dmax > 0.5) {   /* parameter-space cap (chart validity) */
@@ -756,8 +766,11 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
          * below rounding (quadratic-convergence regime) */
         int small = pd && sl <= 1e-5 * scale && f2 <= f + 1e-13 * (f + scale * scale);
         if (rho > 0.1 || small) {
+            merr = fabs(ared - pred);
             if (rho > 0.75 && sl >= 0.99 * trust)
                 trust *= 2;
+            else if (sl > 0)    /* an interior step: the model's reach */
+                trust = fmin(trust, fmax(2 * sl, 1e-9 * scale));
             t = t2;
             ph = p2;
             sp = tr;
@@ -778,8 +791,20 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
     r->evals = it;
     r->starts = 1;
     r->converged = conv;
+    if (abandoned) {
+        r->dist = INFINITY;
+        return SH_OK;
+    }
     finish_chart(s, p, chart, t, ph, &sp, r, ev);
     return SH_OK;
+}
+
+static int newton_local(const sh_shape *s, const double p[3], int chart,
+                        double t, double ph, const sh_surf_point *sp0,
+                        const sh_proj_opts *o, double scale,
+                        sh_proj_result *r, sh_eval_ws *ev)
+{
+    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, r, ev);
 }
 
 /* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
@@ -1189,13 +1214,14 @@ static void multi_start(const sh_shape *s, const sh_proj_index *ix,
  * |p - x(u)| >= dist(p, parallelogram x_k + J_k d) - r2s_k.  A cell is *live*
  * if both bounds are below the best distance d (it could hold a closer
  * point); blocks whose sphere |p - c_b| - bcov_b is >= d hold no live cell.
- * Live cells near a foot already found (|x_k - foot| <= ZONE hs_k: the
- * foot's cell and its neighbours) are explained by it.  Every other live
- * cell that is a local minimum of the bound over the live cells
- * (8-neighbourhood, across the poles) seeds a Newton run from its vertex, in
- * increasing order of the bound, while the bound is still below the best
- * distance.  No live cell left unexplained = the answer is the global one
- * up to the sampling of hs, r2s (docs/CONTACT.md). */
+ * The cells of the start and of every foot found are explained.  Every
+ * other live cell that is a local minimum of the bound over the live cells
+ * (8-neighbourhood, across the poles), or whose vertex's Newton model has
+ * its minimum inside the cell (crit_in_cell), seeds a Newton run from its
+ * vertex, in increasing order of the bound, while the bound is still below
+ * the best distance -- unless that model minimum lies at a foot already
+ * found.  No live cell left unexplained = the answer is the global one up
+ * to the sampling of hs, r2s (docs/CONTACT.md). */
 /* root cell (grid index) holding the foot of r */
 static int foot_cell(const sh_proj_result *r)
 {
@@ -1208,9 +1234,7 @@ static int foot_cell(const sh_proj_result *r)
     return i * NG + j;
 }
 
-/* First Newton (trust-region) step from vertex k's precomputed data, as
- * newton_local takes it; the result canonical and on the chart away from its
- * poles.  Returns 1 if there is no step (degenerate metric). */
+/* Cell k is the start or the cell of a foot already found. */
 static int explained(int k, const int *done, int nd)
 {
     for (int f = 0; f < nd; f++)
@@ -1237,6 +1261,39 @@ static int grid_nbrs(int k, int out[8])
     return n;
 }
 
+/* Does the Newton model at vertex k (its precomputed order-2 data) put a
+ * local minimum of |x - p|^2 / 2 inside the cell?  Positive-definite
+ * Hessian and a Newton step no longer than the cell radius; y = the model's
+ * minimum (x_k + J d).  Such a cell seeds a run even when a neighbour's
+ * bound is lower: in concave regions the bound falls monotonically from a
+ * separate basin to the foot already found (18 of 20,000 queries of the
+ * mix ended in a non-global basin that way). */
+/* A seed whose model minimum lies within sqrt(SAME_FOOT2) hs_k of a foot
+ * already found is taken to return to it -- only where the model can tell
+ * feet apart: the cell's Taylor remainder r2s at most MODEL_R2S x the best
+ * distance (in sharp concave valleys two minima lie 0.2 hs apart and the
+ * vertex models of a whole neighbourhood point at either).  Measured on
+ * 2 x 100,000 queries of the mix (grains 20001, 20002): SAME_FOOT2 0.25
+ * or no MODEL_R2S test lost 5-11 global feet, these values none. */
+#define SAME_FOOT2 0.1
+#define MODEL_R2S 0.5
+static int crit_in_cell(const sh_proj_index *ix, int k, const double p[3], double y[3])
+{
+    const sh_surf_point *sp = &ix->vs[k].sp;
+    double rv[3] = {sp->x[0] - p[0], sp->x[1] - p[1], sp->x[2] - p[2]};
+    double E = dot(sp->xt, sp->xt), F = dot(sp->xt, sp->xp), G = dot(sp->xp, sp->xp);
+    double g0 = dot(rv, sp->xt), g1 = dot(rv, sp->xp);
+    double H00 = E + dot(rv, sp->xtt), H01 = F + dot(rv, sp->xtp), H11 = G + dot(rv, sp->xpp);
+    double det = H00 * H11 - H01 * H01;
+    if (!(H00 > 0 && det > 0))
+        return 0;
+    double d0 = -(H11 * g0 - H01 * g1) / det, d1 = -(H00 * g1 - H01 * g0) / det;
+    double sl2 = E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1;
+    for (int c = 0; c < 3; c++)
+        y[c] = sp->x[c] + sp->xt[c] * d0 + sp->xp[c] * d1;
+    return sl2 <= ix->hs[k] * ix->hs[k];
+}
+
 static void basin_check(const sh_shape *s, const sh_proj_index *ix,
                         const double p[3], const sh_proj_opts *o, double scale,
                         int v0, sh_proj_result *r, sh_proj_ws *w)
@@ -1244,9 +1301,13 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
     const double ht0 = 0.5 * M_PI / NG, hp0 = M_PI / NG, eps = 1e-11 * scale;
     int done[3 * RUN_MAX + 3], nd = 0, nl = 0, total = r->iter, runs = 0;
     double best = r->converged ? fabs(r->dist) : INFINITY;
+    double feet[RUN_MAX + 1][3];
+    int nft = 0;
     done[nd++] = v0;
-    if (r->converged)
+    if (r->converged) {
         done[nd++] = foot_cell(r);
+        memcpy(feet[nft++], r->foot, sizeof feet[0]);
+    }
     if (++w->stamp == 0) {
         memset(w->mark, 0, NV * sizeof(unsigned));
         w->stamp = 1;
@@ -1291,7 +1352,8 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
                 (w->lbv[m] < w->lbv[k] || (w->lbv[m] == w->lbv[k] && m < k)))
                 ismin = 0;
         }
-        if (!ismin)
+        double y[3];
+        if (!ismin && !crit_in_cell(ix, k, p, y))
             continue;
         /* insertion by bound (ties: lower index) */
         int pos = ns < SEED_MAX ? ns : SEED_MAX - 1;
@@ -1312,16 +1374,31 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             break;
         if (explained(k, done, nd))
             continue;
+        /* a cell whose model minimum is a foot already found */
+        double y[3];
+        if (ix->r2s[k] <= MODEL_R2S * best && crit_in_cell(ix, k, p, y)) {
+            int near = 0;
+            for (int f = 0; f < nft && !near; f++) {
+                double dy[3] = {y[0] - feet[f][0], y[1] - feet[f][1], y[2] - feet[f][2]};
+                near = dot(dy, dy) <= SAME_FOOT2 * ix->hs[k] * ix->hs[k];
+            }
+            if (near)
+                continue;
+        }
         done[nd++] = k;
         const struct vstart *vs = &ix->vs[k];
         sh_proj_result tr;
-        newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, &tr, w->ev);
+        newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps, &tr, w->ev);
         runs++;
         total += tr.iter;
         tr.evals = tr.iter;
-        if (tr.converged)
+        if (tr.converged) {
             done[nd++] = foot_cell(&tr);
-        if (tr.converged && fabs(tr.dist) < best) {
+            memcpy(feet[nft++], tr.foot, sizeof feet[0]);
+        }
+        /* a run that returns to the same foot differs by rounding only: keep
+         * the first (its iteration count is the one reported) */
+        if (tr.converged && fabs(tr.dist) < best - eps) {
             best = fabs(tr.dist);
             *r = tr;
         }
