@@ -72,12 +72,12 @@ static void free_queries(qset *q)
 
 typedef struct stats {
     double maxerr, sumit, secs, sumst;
-    int maxit, nconv, n, signerr, wrong, maxst;
+    int maxit, nconv, n, signerr, wrong, maxst, nrep;
 } stats;
 
 /* run one method over all queries on one thread (best of `reps` timings);
  * error vs the reference */
-static stats run(const sh_shape *s, const sh_proj_index *ix, const qset *q,
+static stats run(const sh_shape *s, const sh_proj_index *ix, qset *q,
                  const sh_proj_opts *o, size_t nmax, sh_proj_result *res, int reps)
 {
     stats r = {0};
@@ -91,6 +91,13 @@ static stats run(const sh_shape *s, const sh_proj_index *ix, const qset *q,
         double dt = bench_now() - t0;
         r.secs = dt < r.secs ? dt : r.secs;
     }
+    /* a verified surface point closer than the reference proves the
+     * reference missed that basin (proj_ref.h, ref_repair) */
+    sh_eval_ws *ev = sh_eval_ws_alloc(s->N);
+    for (size_t i = 0; i < n; i++)
+        r.nrep += ref_repair(s, q->p + 3 * i, res[i].chart, res[i].theta, res[i].phi,
+                             res[i].dist, &q->dref[i], ev);
+    sh_eval_ws_free(ev);
     for (size_t i = 0; i < n; i++) {
         double e = fabs(fabs(res[i].dist) - q->dref[i]) / s->mass.r_max;
         if (e > r.maxerr)
@@ -135,8 +142,8 @@ int main(int argc, char **argv)
         printf("## Default method (Newton) vs reference, %zu queries per grain, xyz degree %d\n\n",
                nq, NRAD + 1);
         printf("| grain | converged | err > 1e-10 size | max err / size | mean it | max it | "
-               "mean / max starts | wrong sign | worst kind | us/query |\n"
-               "|---|---|---|---|---|---|---|---|---|---|\n");
+               "mean / max starts | wrong sign | worst kind | us/query | reference repaired |\n"
+               "|---|---|---|---|---|---|---|---|---|---|---|\n");
         for (int gi = 0; gi < ngr; gi++) {
             sh_shape *s = ref_load_anm(grains[gi], NRAD);
             if (!s)
@@ -158,10 +165,10 @@ int main(int argc, char **argv)
                 if (kerr[k] > kerr[wk])
                     wk = k;
             const char *nm = strrchr(grains[gi], '/') + 1;
-            printf("| %s | %d/%d | %d | %.2e | %.2f | %d | %.3f / %d | %d | %s %.1e | %.2f |\n", nm,
+            printf("| %s | %d/%d | %d | %.2e | %.2f | %d | %.3f / %d | %d | %s %.1e | %.2f | %d |\n", nm,
                    st.nconv, st.n, st.wrong, st.maxerr, st.sumit / st.n, st.maxit,
                    st.sumst / st.n, st.maxst, signerr, ref_kind_name[wk], kerr[wk],
-                   1e6 * st.secs / st.n);
+                   1e6 * st.secs / st.n, st.nrep);
             fflush(stdout);
             if (getenv("BENCH_DUMP")) {
                 for (size_t i = 0; i < nq; i++) {
@@ -208,6 +215,11 @@ int main(int argc, char **argv)
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, -1},
             {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 1},
         };
+        /* the default method once first, so that every row is scored against
+         * the same (repaired) reference */
+        stats pre = run(s, ix, &q, &on, ns, res, 1);
+        printf("(reference repaired for %d of %zu queries: a verified surface point of the "
+               "default method was closer)\n\n", pre.nrep, ns);
         const char *mname[] = {"newton", "first", "huwallner"};
         double base = 0;
         for (size_t c = 0; c < sizeof cfg / sizeof cfg[0]; c++) {

@@ -137,7 +137,7 @@ REF_FN double ref_polish(const sh_shape *s, const double p[3], double t, double 
 
 /* Reference distance (unsigned) and foot: brute force over the grid, then
  * polish the K best grid-local minima (8-neighbourhood, phi periodic). */
-#define REF_K 4
+#define REF_K 16
 REF_FN double ref_closest(const sh_shape *s, const ref_grid *g, const double p[3],
                           double foot[3], sh_eval_ws *ev, double *d2buf)
 {
@@ -198,6 +198,34 @@ REF_FN double ref_closest(const sh_shape *s, const ref_grid *g, const double p[3
         }
     }
     return best;
+}
+
+/* Repair of a reference that missed a basin.  The grid reference can miss
+ * a minimum whose basin is narrower than its grid spacing (seen: 2 of
+ * 40,000 concave queries at 256 x 512).  If the method under test reports a
+ * foot (chart, theta, phi) that is a real surface point -- re-evaluated here,
+ * its distance equal to the reported one to 1e-12 size -- and closer than
+ * the reference by more than 1e-10 size, that point bounds the true minimum
+ * from above, so the reference was wrong: it is replaced by the LM
+ * polish (chart 0) from that point.  Returns 1 if dref was replaced. */
+REF_FN int ref_repair(const sh_shape *s, const double p[3], int chart, double theta,
+                      double phi, double dist, double *dref, sh_eval_ws *ev)
+{
+    double size = s->mass.r_max;
+    if (!(fabs(dist) < *dref - 1e-10 * size))
+        return 0;
+    sh_surf_point sp;
+    sh_shape_eval(s, chart, theta, phi, 0, &sp, ev);
+    double r[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
+    double d = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    if (fabs(d - fabs(dist)) > 1e-12 * size)
+        return 0;      /* not a verified surface point: the reference stands */
+    double t = theta, ph = phi, f[3];
+    if (chart)
+        sh_chart_map(1, theta, phi, &t, &ph);
+    double dp = ref_polish(s, p, t, ph, size, f, ev);
+    *dref = fmin(d, dp);
+    return 1;
 }
 
 /* ---- query mix (issue 4) ------------------------------------------------

@@ -66,7 +66,8 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     og.global = 1;
     o0 = o;
     o0.basin_check = 0;
-    int nconv = 0, maxit = 0, wrong = 0, wrong0 = 0, gbad = 0, gunc = 0, ng = 0, sbad = 0;
+    int nconv = 0, maxit = 0, wrong = 0, wrong0 = 0, gbad = 0, gunc = 0, ng = 0, sbad = 0,
+        nrep = 0;
     long sumit = 0, sumev = 0;
     double maxe_g = 0;
     for (size_t i = 0; i < n; i++) {
@@ -82,6 +83,9 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
         sumev += r.evals;
         CHECK(r.evals >= r.iter && r.starts >= 1, "evals %d iter %d starts %d", r.evals, r.iter,
               r.starts);
+        /* a verified surface point closer than the grid reference: the
+         * reference missed a narrow basin (proj_ref.h) */
+        nrep += ref_repair(s, p, r.chart, r.theta, r.phi, r.dist, &dref, ev);
         /* a different (worse) local minimum counts as wrong */
         double e = fabs(fabs(r.dist) - dref) / s->mass.r_max;
         wrong += e > 1e-10;
@@ -116,10 +120,9 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     CHECK((double)sumit / n <= 5.0, "mean iterations %.2f", (double)sumit / n);
     CHECK(maxit <= 15, "max iterations %d", maxit);
     /* the local method alone lands in a non-global basin for 0.5-1.5 % of
-     * the mix; with the basin check the measured rate is ~0.1 % (concave
-     * features finer than a grid cell, docs/CONTACT.md): bar 2 of 600, and
-     * never more than without the check */
-    CHECK(wrong <= 2, "%d of %zu in a wrong basin (%d without the basin check)", wrong, n, wrong0);
+     * the mix; with the basin check none of 900,000 bench queries does
+     * (docs/BENCHMARKS.md §3): bar 0, the issue's 1e-10 x size */
+    CHECK(wrong == 0, "%d of %zu in a wrong basin (%d without the basin check)", wrong, n, wrong0);
     CHECK(wrong <= wrong0, "basin check: %d wrong, local alone %d", wrong, wrong0);
     /* cost: the extra runs are ~0.7 per query on this mix (measured) */
     CHECK((double)sumev / n <= 10.0, "mean evaluations %.2f", (double)sumev / n);
@@ -130,9 +133,10 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
      * (docs/CONTACT.md, weak points): tolerated for at most 1 in 20 */
     CHECK(gunc * 20 <= ng, "global: %d of %d not certified", gunc, ng);
     printf("# %s: converged %d/%zu, mean it %.2f, max it %d, mean evals %.2f, wrong basin %d "
-           "(without the check %d), global max err %.2e, uncertified %d/%d\n",
+           "(without the check %d), global max err %.2e, uncertified %d/%d, reference "
+           "repaired %d\n",
            s->name, nconv, n, (double)sumit / n, maxit, (double)sumev / n, wrong, wrong0, maxe_g,
-           gunc, ng);
+           gunc, ng, nrep);
     free(buf);
     sh_proj_ws_free(w);
     sh_eval_ws_free(ev);
