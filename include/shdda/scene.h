@@ -38,6 +38,7 @@
 #include "shdda/status.h"
 #include "shdda/shape.h"
 #include "shdda/io.h"
+#include "shdda/pair.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -376,6 +377,44 @@ int sh_pack(sh_scene *sc, const int *shape_ids, int n_ids,
  * side of every wall (conservative: an unproven pair is reported).
  * Returns SH_EINVAL naming the first bad pair. */
 int sh_scene_check_overlaps(const sh_scene *sc, double gap, sh_status *st);
+
+/* ---- contacts of a scene at its poses (sh-contact SCENE) -------------------
+ * Every body-body and body-wall contact of the scene as it stands (poses
+ * and walls of the file, time 0): broad phase by sort-and-sweep over the
+ * external boxes grown by d_contact, then sh_pair_contacts /
+ * sh_wall_contacts for every candidate (every local minimum of the distance
+ * with gap < d_contact is its own contact; penetrations are searched to
+ * max_pen).  Pairs of two fixed or prescribed bodies are included (a
+ * listing, unlike the simulator).  World frame, metres. */
+typedef struct sh_scene_contacts_opts {
+    double d_contact;   /* m, > 0; NAN: the scene's run d_contact if set,
+                           else 1 % of the smallest body size
+                           (scale x r_max) */
+    double max_pen;     /* m, >= 0; NAN: 5 % of each pair's size (the
+                           larger scale x r_max; the body's for walls) */
+    int one_sided;      /* 1: seeds from body A's vertices only
+                           (sh_pair_opts.both_sides = 0); default 0 */
+    int walls;          /* 1 (default): also body-wall contacts */
+    int nthreads;       /* 0: OpenMP default; results identical at any
+                           thread count */
+} sh_scene_contacts_opts;
+void sh_scene_contacts_opts_default(sh_scene_contacts_opts *o);
+
+typedef struct sh_scene_contact {
+    int body_a;         /* the body with the smaller index ("A") */
+    int body_b;         /* >= 0: body B (> body_a); < 0: wall -1 - body_b */
+    sh_pair_contact c;  /* a on A, b on B (or the wall), n into A, gap < 0
+                           overlap (shdda/pair.h) */
+} sh_scene_contact;
+
+/* All contacts, ordered by (body_a, body_b) -- walls after bodies, by wall
+ * index -- then by gap.  *out is malloc'ed (NULL when *n = 0); free() it.
+ * *d_used receives the detection distance applied (may be NULL).
+ * Returns SH_OK, SH_EUSAGE (bad options), SH_EINVAL (a body or wall the
+ * contact code rejects), SH_ENOMEM. */
+int sh_scene_contacts(const sh_scene *sc, const sh_scene_contacts_opts *o,
+                      sh_scene_contact **out, size_t *n, double *d_used,
+                      sh_status *st);
 
 #ifdef __cplusplus
 }
