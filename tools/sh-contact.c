@@ -1,16 +1,23 @@
-/* sh-contact -- closest points on SH-body surfaces (issue 4, part A).
+/* sh-contact -- closest points on SH-body surfaces and contacts between
+ * SH-bodies (issue 4).
  *
  *   sh-contact [options] SHAPE.h5 [POINTS]    point -> surface queries
+ *   sh-contact [options] A.h5 B.h5 --pose-b P  contacts of two posed grains
+ *   sh-contact [options] SCENE.h5             contacts of a scene
  *   sh-contact --bench-5.1 [options] SHAPE.h5 the paper's Sec. 5.1 experiment
  *
- * main() dispatches on the mode and on the number/kind of the operands, so
- * that pair and scene modes (part B) can be added as further branches. */
+ * main() dispatches on the number and the kind of the operands (an HDF5
+ * second operand: pair mode; a scene file: scene mode). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "cli.h"
 #include "shdda/contact.h"
+#include "shdda/scene.h"
+#include "shdda/traj.h"
+#include <errno.h>
+#include <unistd.h>
 
 typedef struct contact_opts {
     int method;
@@ -23,13 +30,26 @@ typedef struct contact_opts {
     int bench51;        /* --bench-5.1 */
     long npoints;       /* --points N (bench) */
     const char *hist;   /* --hist FILE (bench) */
+    /* pair and scene modes */
+    int shape_b;        /* --shape-b J (-1: as --shape) */
+    sh_pose pose[2];    /* --pose-a, --pose-b */
+    int pose_set[2];
+    double d_contact;   /* --d-contact (NAN: default) */
+    double max_pen;     /* --max-pen (NAN: default) */
+    int one_sided;      /* --one-sided */
+    int no_walls;       /* --no-walls */
+    long frame;         /* --frame K (trajectory; -1: the last) */
 } contact_opts;
 
 enum { OPT_METHOD = CLI_OPT_TOOL, OPT_TOL, OPT_MAXIT, OPT_GLOBAL, OPT_NOBASIN, OPT_SHAPE,
-       OPT_BENCH51, OPT_POINTS, OPT_HIST };
+       OPT_BENCH51, OPT_POINTS, OPT_HIST, OPT_SHAPEB, OPT_POSEA, OPT_POSEB, OPT_DCONTACT,
+       OPT_MAXPEN, OPT_ONESIDED, OPT_NOWALLS, OPT_FRAME };
 
 static const char usage[] =
 "Usage: sh-contact [OPTIONS] SHAPE.h5 [POINTS|-]\n"
+"       sh-contact [OPTIONS] A.h5 B.h5 [--pose-a P] --pose-b P\n"
+"       sh-contact [OPTIONS] SCENE.h5\n"
+"       sh-contact [OPTIONS] [--frame K] TRAJ.h5\n"
 "       sh-contact --bench-5.1 [--points N] [--hist FILE] [-o REPORT] SHAPE.h5\n";
 
 static const char help[] =
@@ -41,6 +61,26 @@ static const char help[] =
 "  foot_x foot_y foot_z  dist  theta phi chart  iter converged\n"
 "after a header line starting with '#'.  dist is signed (< 0 inside);\n"
 "(theta, phi) are the foot's parameters in chart 0 or 1 (shdda/shape.h).\n"
+"\n"
+"Pair mode (the second operand is a shape file: A.h5 B.h5) places shape\n"
+"--shape of A.h5 at --pose-a (default: origin, identity, scale 1) and shape\n"
+"--shape-b of B.h5 at --pose-b, and lists every contact of the two: each\n"
+"local minimum of their distance with gap < --d-contact, and each\n"
+"penetration down to --max-pen (Sec. 4.2; docs/CONTACT-PAIRS.md).  Scene\n"
+"mode (one operand, a scene file) lists every body-body and body-wall\n"
+"contact of the scene at its poses; a trajectory file (sh-dda's output)\n"
+"gives its embedded scene at the poses of frame --frame (default: the last;\n"
+"prescribed walls moved to the frame's time).  All write a TSV line per\n"
+"contact:\n"
+"  body_a body_b  a_x a_y a_z  b_x b_y b_z  n_x n_y n_z  gap\n"
+"  theta_a phi_a chart_a  theta_b phi_b chart_b  feature iter converged grad\n"
+"world frame (pair mode: the shapes' length unit x scale; scene: m); a on\n"
+"body_a, b on body_b or the wall (body_b < 0: wall -1 - body_b), n the unit\n"
+"normal from B into A, gap < 0 an overlap; grad the certificate (0 at an\n"
+"exact contact).  Ordered by body_a, body_b (walls last), gap.\n"
+"A pose P is 'x,y,z[,qw,qx,qy,qz[,scale]]' (commas or spaces; the\n"
+"quaternion body -> world, normalised if within 1e-6 of unit length); the\n"
+"body's centroid goes to (x, y, z).\n"
 "\n"
 "--bench-5.1 reproduces the paper's Sec. 5.1 test on the first shape (or\n"
 "--shape I): the grain scaled to the unit sphere about its centroid, N random\n"
@@ -59,11 +99,24 @@ static const char help[] =
 "                      docs/CONTACT.md; slow: milliseconds per point)\n"
 "      --no-basin-check  newton: skip the basin check after the local run\n"
 "                      (2x faster; 0.5-1.5 % of queries then end in a\n"
-"                      non-global basin instead of 0.05 %)\n"
+"                      non-global basin, none of 900,000 with the check)\n"
 "      --shape I       which shape of the file (default 0)\n"
 "      --bench-5.1     run the paper's Sec. 5.1 experiment\n"
 "      --points N      bench: points per sphere (default 1000)\n"
-"      --hist FILE     bench: write the iteration histograms (TSV)\n";
+"      --hist FILE     bench: write the iteration histograms (TSV)\n"
+"Pair and scene modes:\n"
+"      --pose-a P, --pose-b P  poses of A and B (pair mode)\n"
+"      --shape-b J     which shape of B.h5 (default: --shape)\n"
+"      --d-contact D   report gaps below D (world length; default: the\n"
+"                      scene's run d_contact, else 1 % of the smaller\n"
+"                      body size scale x r_max)\n"
+"      --max-pen P     deepest penetration searched (default 5 % of the\n"
+"                      pair's size)\n"
+"      --one-sided     seed from A's vertices only (about 2x faster; misses\n"
+"                      minima that share one point of A: 0.7 % against\n"
+"                      0.1-0.2 % in the brute-force check, docs/BENCHMARKS.md)\n"
+"      --no-walls      scene mode: body-body contacts only\n"
+"      --frame K       trajectory: frame K (0-based; default the last)\n";
 
 static const struct option contact_long[] = {
     {"method", required_argument, NULL, OPT_METHOD},
@@ -75,8 +128,53 @@ static const struct option contact_long[] = {
     {"bench-5.1", no_argument, NULL, OPT_BENCH51},
     {"points", required_argument, NULL, OPT_POINTS},
     {"hist", required_argument, NULL, OPT_HIST},
+    {"shape-b", required_argument, NULL, OPT_SHAPEB},
+    {"pose-a", required_argument, NULL, OPT_POSEA},
+    {"pose-b", required_argument, NULL, OPT_POSEB},
+    {"d-contact", required_argument, NULL, OPT_DCONTACT},
+    {"max-pen", required_argument, NULL, OPT_MAXPEN},
+    {"one-sided", no_argument, NULL, OPT_ONESIDED},
+    {"no-walls", no_argument, NULL, OPT_NOWALLS},
+    {"frame", required_argument, NULL, OPT_FRAME},
     {NULL, 0, NULL, 0},
 };
+
+/* 'x,y,z[,qw,qx,qy,qz[,scale]]' (commas and/or blanks) */
+static int parse_pose(cli_common *c, const char *opt, const char *arg, sh_pose *p)
+{
+    double v[8];
+    int n = 0;
+    const char *q = arg;
+    while (*q) {
+        while (*q == ' ' || *q == ',' || *q == '\t')
+            q++;
+        if (!*q)
+            break;
+        char *e;
+        double x = strtod(q, &e);
+        if (e == q || n == 8 || !isfinite(x))
+            return cli_usage_error(c, "%s: expected x,y,z[,qw,qx,qy,qz[,scale]] (%s)", opt, arg);
+        v[n++] = x;
+        q = e;
+    }
+    if (n != 3 && n != 7 && n != 8)
+        return cli_usage_error(c, "%s: expected 3, 7 or 8 numbers, got %d (%s)", opt, n, arg);
+    sh_pose_identity(p);
+    memcpy(p->pos, v, 3 * sizeof(double));
+    if (n >= 7) {
+        double qn = sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]);
+        if (!(fabs(qn - 1) <= 1e-6))
+            return cli_usage_error(c, "%s: quaternion is not of unit length (|q| = %.9g)", opt, qn);
+        for (int k = 0; k < 4; k++)
+            p->q[k] = v[3 + k] / qn;
+    }
+    if (n == 8) {
+        if (!(v[7] > 0))
+            return cli_usage_error(c, "%s: scale must be > 0 (%g)", opt, v[7]);
+        p->scale = v[7];
+    }
+    return 0;
+}
 
 static int handle(cli_common *c, int id, const char *arg, void *ctx)
 {
@@ -126,6 +224,31 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
     case OPT_HIST:
         o->hist = arg;
         return 0;
+    case OPT_SHAPEB:
+        if ((rc = cli_parse_long(c, "--shape-b", arg, 0, 1000000, &v)))
+            return rc;
+        o->shape_b = (int)v;
+        return 0;
+    case OPT_POSEA:
+    case OPT_POSEB: {
+        int k = id == OPT_POSEB;
+        if ((rc = parse_pose(c, k ? "--pose-b" : "--pose-a", arg, &o->pose[k])))
+            return rc;
+        o->pose_set[k] = 1;
+        return 0;
+    }
+    case OPT_DCONTACT:
+        return cli_parse_double(c, "--d-contact", arg, 1e-300, 1e300, &o->d_contact);
+    case OPT_MAXPEN:
+        return cli_parse_double(c, "--max-pen", arg, 0, 1e300, &o->max_pen);
+    case OPT_ONESIDED:
+        o->one_sided = 1;
+        return 0;
+    case OPT_NOWALLS:
+        o->no_walls = 1;
+        return 0;
+    case OPT_FRAME:
+        return cli_parse_long(c, "--frame", arg, 0, 1L << 40, &o->frame);
     }
     return cli_usage_error(c, "unknown option");
 }
@@ -493,9 +616,209 @@ done0:
     return rc;
 }
 
+/* ---- pair and scene modes -----------------------------------------------*/
+/* List the contacts of sc (one library call) to -o or stdout. */
+static int list_contacts(const cli_common *c, const contact_opts *co, const sh_scene *sc,
+                         const char *what, const char *unit)
+{
+    sh_scene_contacts_opts o;
+    sh_scene_contacts_opts_default(&o);
+    o.d_contact = co->d_contact;
+    o.max_pen = co->max_pen;
+    o.one_sided = co->one_sided;
+    o.walls = !co->no_walls;
+    o.nthreads = c->threads;
+    sh_scene_contact *res = NULL;
+    size_t n = 0;
+    double d = NAN;
+    sh_status st;
+    sh_status_clear(&st);
+    if (sh_scene_contacts(sc, &o, &res, &n, &d, &st) != SH_OK)
+        return cli_status(c, what, &st);
+    cli_out out = {0};
+    int rc = cli_out_open(c, c->output, &out);
+    if (rc) {
+        free(res);
+        return rc;
+    }
+    size_t nconv = 0;
+    fprintf(out.fp,
+            "# sh-contact %s: %zu contact%s, %d bodies, %d walls, d_contact %.6g %s, %s\n"
+            "# world frame (%s); body_b < 0: wall -1 - body_b; n from B into A; gap < 0: overlap\n"
+            "# body_a\tbody_b\ta_x\ta_y\ta_z\tb_x\tb_y\tb_z\tn_x\tn_y\tn_z\tgap\t"
+            "theta_a\tphi_a\tchart_a\ttheta_b\tphi_b\tchart_b\tfeature\titer\tconverged\tgrad\n",
+            what, n, n == 1 ? "" : "s", sc->n_bodies, o.walls ? sc->n_walls : 0, d, unit,
+            o.one_sided ? "seeds from A only" : "seeds from both bodies", unit);
+    for (size_t i = 0; i < n; i++) {
+        const sh_pair_contact *k = &res[i].c;
+        fprintf(out.fp,
+                "%d\t%d\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t%.17g\t"
+                "%.17g\t%.17g\t%d\t%.17g\t%.17g\t%d\t%d\t%d\t%d\t%.3g\n",
+                res[i].body_a, res[i].body_b, k->a[0], k->a[1], k->a[2], k->b[0], k->b[1], k->b[2],
+                k->n[0], k->n[1], k->n[2], k->gap, k->ta, k->pa, k->chart_a, k->tb, k->pb,
+                k->chart_b, k->feature, k->iter, k->converged, k->grad);
+        nconv += k->converged;
+    }
+    if (nconv < n)
+        cli_warn(c, what, "%zu of %zu contacts are not certified (converged = 0)", n - nconv, n);
+    cli_verbose(c, 1, "%zu contacts, d_contact %g %s\n", n, d, unit);
+    free(res);
+    return cli_out_close(c, &out, 1);
+}
+
+static int pair_mode(const cli_common *c, const contact_opts *co, const char *fa,
+                     const char *fb)
+{
+    sh_shape **all[2] = {NULL, NULL}, *s[2] = {NULL, NULL};
+    int nsh[2] = {0, 0}, rc;
+    const char *file[2] = {fa, fb};
+    int idx[2] = {co->shape, co->shape_b >= 0 ? co->shape_b : co->shape};
+    sh_scene *sc = NULL;
+    if (!co->pose_set[1]) {
+        rc = cli_usage_error(c, "pair mode needs --pose-b (B at A's pose would overlap A)");
+        goto done;
+    }
+    for (int k = 0; k < 2; k++)
+        if ((rc = load_shape(c, file[k], idx[k], &all[k], &nsh[k], &s[k])))
+            goto done;
+    if (strcmp(s[0]->length_unit, s[1]->length_unit))
+        cli_warn(c, fb, "length unit '%s' differs from A's '%s' (poses and gaps use A's)",
+                 s[1]->length_unit, s[0]->length_unit);
+    sh_status st;
+    sh_status_clear(&st);
+    sc = sh_scene_alloc();
+    sh_material mat = {.density = 1.0};
+    strcpy(mat.name, "default");
+    int si[2], mi;
+    rc = !sc ? sh_status_set(&st, SH_ENOMEM, "out of memory")
+             : sh_scene_add_material(sc, &mat, &mi, &st);
+    for (int k = 0; k < 2 && !rc; k++) {
+        if ((rc = sh_scene_add_shape(sc, s[k], &si[k], &st)))
+            break;
+        sh_body b = {.shape = si[k], .material = mi, .motion = SH_MOTION_FREE,
+                     .pose = co->pose[k]};
+        rc = sh_scene_add_body(sc, &b, NULL, &st);
+    }
+    if (rc) {
+        rc = cli_status(c, rc == SH_ENOMEM ? "sh-contact" : fb, &st);
+        goto done;
+    }
+    char what[1024];
+    snprintf(what, sizeof what, "%s[%d] %s[%d]", fa, idx[0], fb, idx[1]);
+    rc = list_contacts(c, co, sc, what, s[0]->length_unit);
+done:
+    sh_scene_free(sc);
+    for (int k = 0; k < 2; k++)
+        sh_h5_free_shapes(all[k], nsh[k]);
+    return rc;
+}
+
+static int scene_mode(const cli_common *c, const contact_opts *co, const char *file)
+{
+    sh_scene *sc = NULL;
+    sh_status st;
+    sh_status_clear(&st);
+    int rc = cli_check_input(c, file);
+    if (rc)
+        return rc;
+    if (sh_scene_read(file, &sc, &st) != SH_OK)
+        return cli_status(c, file, &st);
+    rc = list_contacts(c, co, sc, file, "m");
+    sh_scene_free(sc);
+    return rc;
+}
+
+/* A trajectory's embedded scene at the poses of one frame. */
+static int traj_mode(const cli_common *c, const contact_opts *co, const char *file)
+{
+    sh_traj_data *d = NULL;
+    sh_scene *sc = NULL;
+    sh_status st;
+    sh_status_clear(&st);
+    int rc = cli_check_input(c, file);
+    if (rc)
+        return rc;
+    if (sh_traj_read(file, &d, &st) != SH_OK)
+        return cli_status(c, file, &st);
+    if (d->n_frames < 1) {
+        rc = cli_error(c, file, "the trajectory has no frames");
+        goto done;
+    }
+    long k = co->frame >= 0 ? co->frame : d->n_frames - 1;
+    if (k >= d->n_frames) {
+        rc = cli_error(c, file, "--frame %ld: the trajectory has %ld frames", k, d->n_frames);
+        goto done;
+    }
+    char tmpl[] = "/tmp/sh-contact-scene.XXXXXX";
+    int fd = mkstemp(tmpl);
+    if (fd < 0) {
+        rc = cli_error(c, NULL, "cannot create a temporary file (%s)", strerror(errno));
+        goto done;
+    }
+    close(fd);
+    int bad = sh_traj_extract_scene(d, tmpl, &st) != SH_OK || sh_scene_read(tmpl, &sc, &st) != SH_OK;
+    unlink(tmpl);
+    if (bad) {
+        char what[4200];
+        snprintf(what, sizeof what, "%s: embedded scene", file);
+        rc = cli_status(c, what, &st);
+        goto done;
+    }
+    if (sc->n_bodies != d->n_bodies) {
+        rc = cli_error(c, file, "the embedded scene has %d bodies, the frames %d", sc->n_bodies,
+                       d->n_bodies);
+        goto done;
+    }
+    const int nb = d->n_bodies;
+    for (int i = 0; i < nb; i++) {
+        memcpy(sc->bodies[i].pose.pos, d->pos + 3 * ((size_t)k * nb + i), 3 * sizeof(double));
+        memcpy(sc->bodies[i].pose.q, d->quat + 4 * ((size_t)k * nb + i), 4 * sizeof(double));
+    }
+    const double t = d->time[k];
+    for (int w = 0; w < sc->n_walls; w++) {
+        sh_scene_wall *wl = &sc->walls[w];
+        if (wl->motion != SH_MOTION_PRESCRIBED)
+            continue;
+        for (int j = 0; j < 3; j++) {
+            wl->point[j] += wl->vel[j] * t;
+            for (int v = 0; v < wl->nvert; v++)
+                wl->vert[3 * v + j] += wl->vel[j] * t;
+        }
+    }
+    char what[4200];
+    snprintf(what, sizeof what, "%s frame %ld (step %ld, t = %g s)", file, k, d->step[k], t);
+    rc = list_contacts(c, co, sc, what, "m");
+done:
+    sh_scene_free(sc);
+    sh_traj_data_free(d);
+    return rc;
+}
+
+/* The kind ("shape", "scene", ...) of an existing shdda HDF5 file; "" if
+ * the file is not HDF5 (a points file) or cannot be read. */
+static void file_kind(const char *path, char *kind, size_t len)
+{
+    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+    unsigned char b[8];
+    kind[0] = 0;
+    FILE *f = strcmp(path, "-") ? fopen(path, "rb") : NULL;
+    if (!f)
+        return;
+    size_t got = fread(b, 1, 8, f);
+    fclose(f);
+    if (got != 8 || memcmp(b, sig, 8))
+        return;
+    sh_status st;
+    if (sh_h5_file_kind(path, kind, len, &st) != SH_OK)
+        snprintf(kind, len, "?");
+}
+
 int main(int argc, char **argv)
 {
-    contact_opts o = {.method = SH_PROJ_NEWTON};
+    contact_opts o = {.method = SH_PROJ_NEWTON, .shape_b = -1, .d_contact = NAN, .max_pen = NAN,
+                      .frame = -1};
+    sh_pose_identity(&o.pose[0]);
+    sh_pose_identity(&o.pose[1]);
     cli_tool tool = {"sh-contact", usage, help, "", contact_long, handle, &o};
     cli_common c;
     int first, rc;
@@ -506,9 +829,22 @@ int main(int argc, char **argv)
     else if (o.bench51)
         rc = nops == 1 ? bench51(&c, &o, argv[first])
                        : cli_usage_error(&c, "--bench-5.1 takes one shape file");
-    else if (nops <= 2)  /* one shape file (+ points): point mode */
-        rc = point_mode(&c, &o, argv[first], nops == 2 ? argv[first + 1] : NULL);
-    else   /* pair and scene modes: issue 4 part B */
+    else if (nops <= 2) {
+        char k1[64], k2[64] = "";
+        file_kind(argv[first], k1, sizeof k1);
+        if (nops == 2)
+            file_kind(argv[first + 1], k2, sizeof k2);
+        if (nops == 1 && !strcmp(k1, "scene"))
+            rc = scene_mode(&c, &o, argv[first]);
+        else if (nops == 1 && !strcmp(k1, "trajectory"))
+            rc = traj_mode(&c, &o, argv[first]);
+        else if (nops == 2 && k2[0])   /* an HDF5 second operand: pair mode */
+            rc = pair_mode(&c, &o, argv[first], argv[first + 1]);
+        else if (o.pose_set[0] || o.pose_set[1])
+            rc = cli_usage_error(&c, "--pose-a/--pose-b need two shape files (pair mode)");
+        else   /* one shape file (+ points): point mode */
+            rc = point_mode(&c, &o, argv[first], nops == 2 ? argv[first + 1] : NULL);
+    } else
         rc = cli_usage_error(&c, "too many operands");
     cli_free(&c);
     return rc;

@@ -113,3 +113,121 @@ PY
     [ -s out/report-20001.txt ] && [ -s out/hist-20076.tsv ] && [ -s out/closest.tsv ]
     [ "$(grep -vc '^#' out/closest.tsv)" -eq 3 ]
 }
+
+# ---- pair, scene and trajectory modes ---------------------------------------
+# The scene fixture of test_traj: an ellipsoid 0.3 x 0.2 x 0.15 m at
+# (-0.5, 0, 0) and a sphere r = 0.2 m at (0.5, 0, 0), axis-aligned, in a
+# closed 2 x 1 x 1 m box centred at the origin, plus the plane z = -0.5 (the
+# box floor again); its 4-frame trajectory starts at the scene's poses.
+fixture() { SH_TRAJ_FIXTURE_DIR=$PWD "$SH_BIN/../tests/test_traj" > /dev/null; }
+
+@test "sh-contact SCENE: every wall contact of the ellipsoid-and-sphere box, analytic gaps" {
+    fixture
+    run "$SH_BIN/sh-contact" scene.h5 --d-contact 0.32
+    assert_success
+    assert_line --index 0 --partial "9 contacts, 2 bodies, 7 walls, d_contact 0.32 m"
+    # gaps: ellipsoid to the x = -1 wall 1 - 0.5 - 0.3 = 0.2, to the y walls
+    # 0.5 - 0.2; sphere to each of its 6 walls 0.3 (floor twice: box and
+    # plane); the ellipsoid's floor and ceiling (0.35) and the bodies' 0.5
+    # are beyond 0.32.  Degree-1 SH shapes are exact: rounding only (1e-12)
+    grep -v '^#' <<<"$output" > c.tsv
+    [ "$(wc -l < c.tsv)" -eq 9 ]
+    awk '{ g = $1 == 0 && $2 == -1 ? 0.2 : 0.3; e = $12 - g; if (e < 0) e = -e;
+           if (e > 1e-12 || $21 != 1 || $2 >= 0) bad++ } END { exit bad > 0 }' c.tsv
+    # ordered by body, then wall
+    sort -s -k1,1n -k2,2nr c.tsv | cmp - c.tsv
+}
+
+@test "sh-contact SCENE: the body-body contact, points and normal" {
+    fixture
+    run "$SH_BIN/sh-contact" scene.h5 --d-contact 0.6 --no-walls
+    assert_success
+    assert_line --index 0 --partial "1 contact, 2 bodies, 0 walls"
+    # a = (-0.2, 0, 0) on the ellipsoid, b = (0.3, 0, 0) on the sphere,
+    # n = (-1, 0, 0) from B into A, gap 0.5 (exact shapes: 1e-12)
+    grep -v '^#' <<<"$output" | awk '
+        function abs(x) { return x < 0 ? -x : x }
+        { if ($1 != 0 || $2 != 1 || abs($3 + 0.2) > 1e-12 || abs($6 - 0.3) > 1e-12 ||
+              abs($9 + 1) > 1e-12 || abs($12 - 0.5) > 1e-12 || abs($4) + abs($5) > 1e-12) bad++; n++ }
+        END { exit (bad > 0 || n != 1) }'
+}
+
+@test "sh-contact TRAJ: frame 0 lists the scene's contacts; --frame out of range exits 1" {
+    fixture
+    "$SH_BIN/sh-contact" scene.h5 --d-contact 0.32 | grep -v '^#' > s.tsv
+    "$SH_BIN/sh-contact" traj.h5 --frame 0 --d-contact 0.32 | grep -v '^#' > t0.tsv
+    cmp s.tsv t0.tsv
+    run "$SH_BIN/sh-contact" traj.h5 --d-contact 0.32
+    assert_success
+    assert_line --index 0 --partial "frame 3 (step 300"
+    run "$SH_BIN/sh-contact" traj.h5 --frame 4
+    assert_failure 1
+    assert_output --partial "has 4 frames"
+}
+
+@test "sh-contact A B --pose-b: each contact's gap is the point distance from b to A" {
+    grain
+    # the same grain twice, B shifted and turned (q = 30 deg about z) to a
+    # gap of about 7 (size ~ 200); A at the origin with identity pose:
+    # world = A's body frame - centroid
+    run "$SH_BIN/sh-contact" g.h5 g.h5 --pose-b "405,40,0,0.9659258262890683,0,0,0.25881904510252074" --d-contact 40
+    assert_success
+    grep -v '^#' <<<"$output" > pair.tsv
+    [ "$(wc -l < pair.tsv)" -ge 1 ]
+    # independent check by the point mode (another algorithm, the
+    # projection of sh-contact(1)): b, in A's body frame, is at distance
+    # |gap| from A, with the foot at a (both to 1e-9 x size, size ~ 200)
+    c=$("$SH_BIN/sh-info" g.h5 | awk '/^centroid:/ { print $2, $3, $4 }')
+    awk -v c="$c" 'BEGIN { split(c, k, " ") } { printf "%.17g %.17g %.17g\n", $6 + k[1], $7 + k[2], $8 + k[3] }' pair.tsv > b.tsv
+    "$SH_BIN/sh-contact" g.h5 b.tsv | grep -v '^#' > proj.tsv
+    paste pair.tsv proj.tsv | awk -v c="$c" '
+        function abs(x) { return x < 0 ? -x : x }
+        BEGIN { split(c, k, " ") }
+        { if ($12 <= 0) bad++; d = abs($26) - abs($12); if (abs(d) > 2e-7) bad++;
+          e = abs($23 - k[1] - $3) + abs($24 - k[2] - $4) + abs($25 - k[3] - $5); if (e > 2e-7) bad++ }
+        END { exit bad > 0 }'
+    # swapping the bodies gives the same gaps
+    run "$SH_BIN/sh-contact" g.h5 g.h5 --pose-a "405,40,0,0.9659258262890683,0,0,0.25881904510252074" --pose-b 0,0,0 --d-contact 40
+    assert_success
+    diff <(cut -f12 pair.tsv | sort -g | awk '{ printf "%.9g\n", $1 }') \
+         <(grep -v '^#' <<<"$output" | cut -f12 | sort -g | awk '{ printf "%.9g\n", $1 }')
+}
+
+@test "sh-contact SCENE: a packed scene has no overlap, same list at 1 and 2 threads" {
+    grain
+    "$SH_BIN/sh-pack" -q g.h5 --esd 1 --box 5,5,5 -n 30 --seed 3 -o pk.h5
+    "$SH_BIN/sh-contact" pk.h5 --d-contact 0.3 --threads 1 > t1.tsv
+    "$SH_BIN/sh-contact" pk.h5 --d-contact 0.3 --threads 2 > t2.tsv
+    cmp t1.tsv t2.tsv
+    # sh-pack places non-overlapping grains: every gap > 0, at least one pair close
+    grep -v '^#' t1.tsv | awk '{ n++; if ($12 <= 0 || $21 != 1) bad++ } END { exit (bad > 0 || n < 1) }'
+}
+
+@test "sh-contact: pair and scene modes reject bad usage and bad files" {
+    grain
+    fixture
+    run "$SH_BIN/sh-contact" g.h5 g.h5
+    assert_failure 2
+    assert_output --partial "--pose-b"
+    run "$SH_BIN/sh-contact" g.h5 g.h5 --pose-b 1,2
+    assert_failure 2
+    assert_output --partial "3, 7 or 8 numbers"
+    run "$SH_BIN/sh-contact" g.h5 g.h5 --pose-b 300,0,0,2,0,0,0
+    assert_failure 2
+    assert_output --partial "unit length"
+    run "$SH_BIN/sh-contact" g.h5 --pose-b 300,0,0
+    assert_failure 2
+    run "$SH_BIN/sh-contact" g.h5 g.h5 --pose-b 300,0,0 --shape-b 3
+    assert_failure 1
+    assert_output --partial "holds 1 shape"
+    run "$SH_BIN/sh-contact" g.h5 scene.h5 --pose-b 300,0,0
+    assert_failure 1
+    assert_output --partial "scene.h5"
+    run "$SH_BIN/sh-contact" scene.h5 --d-contact -1
+    assert_failure 2
+    # refuses to overwrite; no half-written output
+    echo keep > out.tsv
+    run "$SH_BIN/sh-contact" scene.h5 -o out.tsv
+    assert_failure
+    [ "$(cat out.tsv)" = keep ]
+}
