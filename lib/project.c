@@ -1515,7 +1515,7 @@ int sh_project_points(const sh_shape *s, const sh_proj_index *ix, size_t n,
 #pragma omp atomic write
             oom = 1;
         }
-#pragma omp for schedule(static)
+#pragma omp for schedule(dynamic, 32)
         for (size_t i = 0; i < n; i++) {
             if (!w)
                 continue;
