@@ -686,10 +686,12 @@ static int tr_step(double E, double F, double G, double H00, double H01,
  * extra runs) is abandoned -- r->dist = INFINITY, not converged -- once its
  * model at a positive-definite iterate says it cannot end below stop_above:
  * model minimum f - pred, less the last accepted step's model error
- * |actual - predicted decrease|, still >= stop_above^2 / 2. */
+ * |actual - predicted decrease|, still >= stop_above^2 / 2; or once an
+ * iterate is within sqrt(cap2) of one of the nfeet feet already found. */
 static int newton_run(const sh_shape *s, const double p[3], int chart,
                       double t, double ph, const sh_surf_point *sp0,
                       const sh_proj_opts *o, double scale, double stop_above,
+                      const double (*feet)[3], int nfeet, double cap2,
                       sh_proj_result *r, sh_eval_ws *ev)
 {
     sh_surf_point sp, tr;
@@ -741,7 +743,12 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
                H11 = G + dot(rv, sp.xpp);
         double d0, d1, pred;
         int pd = tr_step(E, F, G, H00, H01, H11, g0, g1, trust, &d0, &d1, &pred);
-        if (pd && f - pred - merr >= fstop) {
+        int cap = 0;
+        for (int q = 0; q < nfeet && !cap; q++) {
+            double dx = sp.x[0] - feet[q][0], dy = sp.x[1] - feet[q][1], dz = sp.x[2] - feet[q][2];
+            cap = dx * dx + dy * dy + dz * dz <= cap2;
+        }
+        if (cap || (pd && f - pred - merr >= fstop)) {
             abandoned = 1;
             break;
         }
@@ -804,7 +811,7 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
                         const sh_proj_opts *o, double scale,
                         sh_proj_result *r, sh_eval_ws *ev)
 {
-    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, r, ev);
+    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, NULL, 0, 0, r, ev);
 }
 
 /* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
@@ -1277,6 +1284,12 @@ static int grid_nbrs(int k, int out[8])
  * or no MODEL_R2S test lost 5-11 global feet, these values none. */
 #define SAME_FOOT2 0.1
 #define MODEL_R2S 0.5
+/* An extra run whose iterate comes within CAPTURE x the seed cell's radius
+ * of a foot already found is abandoned: it is converging to that foot
+ * (distinct minima of the mix lie >= 0.2 cell radii apart; measured on
+ * 2 x 100,000 queries: 0.01 keeps every answer, 17 % fewer evaluations;
+ * 0.03 and 0.1 lost 1 and 2 feet closer than the grid reference). */
+#define CAPTURE 0.01
 static int crit_in_cell(const sh_proj_index *ix, int k, const double p[3], double y[3])
 {
     const sh_surf_point *sp = &ix->vs[k].sp;
@@ -1388,7 +1401,9 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
         done[nd++] = k;
         const struct vstart *vs = &ix->vs[k];
         sh_proj_result tr;
-        newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps, &tr, w->ev);
+        double cr = CAPTURE * ix->hs[k];
+        newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps,
+                   (const double (*)[3])feet, nft, cr * cr, &tr, w->ev);
         runs++;
         total += tr.iter;
         tr.evals = tr.iter;
