@@ -1268,13 +1268,6 @@ static int grid_nbrs(int k, int out[8])
     return n;
 }
 
-/* Does the Newton model at vertex k (its precomputed order-2 data) put a
- * local minimum of |x - p|^2 / 2 inside the cell?  Positive-definite
- * Hessian and a Newton step no longer than the cell radius; y = the model's
- * minimum (x_k + J d).  Such a cell seeds a run even when a neighbour's
- * bound is lower: in concave regions the bound falls monotonically from a
- * separate basin to the foot already found (18 of 20,000 queries of the
- * mix ended in a non-global basin that way). */
 /* A seed whose model minimum lies within sqrt(SAME_FOOT2) hs_k of a foot
  * already found is taken to return to it -- only where the model can tell
  * feet apart: the cell's Taylor remainder r2s at most MODEL_R2S x the best
@@ -1290,6 +1283,13 @@ static int grid_nbrs(int k, int out[8])
  * 2 x 100,000 queries: 0.01 keeps every answer, 17 % fewer evaluations;
  * 0.03 and 0.1 lost 1 and 2 feet closer than the grid reference). */
 #define CAPTURE 0.01
+/* Does the Newton model at vertex k (its precomputed order-2 data) put a
+ * local minimum of |x - p|^2 / 2 inside the cell?  Positive-definite
+ * Hessian and a Newton step no longer than the cell radius; y = the model's
+ * minimum (x_k + J d).  Such a cell seeds a run even when a neighbour's
+ * bound is lower: in concave regions the bound falls monotonically from a
+ * separate basin to the foot already found (18 of 20,000 queries of the
+ * mix ended in a non-global basin that way). */
 static int crit_in_cell(const sh_proj_index *ix, int k, const double p[3], double y[3])
 {
     const sh_surf_point *sp = &ix->vs[k].sp;

@@ -41,6 +41,20 @@ static int cand_cmp(const void *x, const void *y)
     return p->key < q->key ? -1 : p->key > q->key;
 }
 
+static int cand_push(cand **cd, size_t *n, size_t *cap, cand c, sh_status *st)
+{
+    if (*n == *cap) {
+        size_t nc = *cap ? 2 * *cap : 1024;
+        cand *p = realloc(*cd, nc * sizeof *p);
+        if (!p)
+            return sh_status_set(st, SH_ENOMEM, "out of memory for candidate pairs");
+        *cd = p;
+        *cap = nc;
+    }
+    (*cd)[(*n)++] = c;
+    return SH_OK;
+}
+
 static const double *g_box;   /* sort key (single-threaded, during the sort) */
 static int box_cmp(const void *x, const void *y)
 {
@@ -177,18 +191,9 @@ int sh_scene_contacts(const sh_scene *sc, const sh_scene_contacts_opts *o,
                 break;
             if (bj[2] > bi[3] || bj[3] < bi[2] || bj[4] > bi[5] || bj[5] < bi[4])
                 continue;
-            if (ncd == capcd) {
-                size_t nc = capcd ? 2 * capcd : 1024;
-                cand *p = realloc(cd, nc * sizeof *p);
-                if (!p) {
-                    rc = sh_status_set(st, SH_ENOMEM, "out of memory for candidate pairs");
-                    goto done;
-                }
-                cd = p;
-                capcd = nc;
-            }
             int a = i < j ? i : j, b = i < j ? j : i;
-            cd[ncd++] = (cand){a, b, b};
+            if ((rc = cand_push(&cd, &ncd, &capcd, (cand){a, b, b}, st)))
+                goto done;
         }
     }
     /* broad phase: walls */
@@ -205,17 +210,8 @@ int sh_scene_contacts(const sh_scene *sc, const sh_scene_contacts_opts *o,
                 (w->box[0] > bi[1] || w->box[1] < bi[0] || w->box[2] > bi[3] ||
                  w->box[3] < bi[2] || w->box[4] > bi[5] || w->box[5] < bi[4]))
                 continue;
-            if (ncd == capcd) {
-                size_t nc = capcd ? 2 * capcd : 1024;
-                cand *p = realloc(cd, nc * sizeof *p);
-                if (!p) {
-                    rc = sh_status_set(st, SH_ENOMEM, "out of memory for candidate pairs");
-                    goto done;
-                }
-                cd = p;
-                capcd = nc;
-            }
-            cd[ncd++] = (cand){i, -1 - k, nb + k};
+            if ((rc = cand_push(&cd, &ncd, &capcd, (cand){i, -1 - k, nb + k}, st)))
+                goto done;
         }
     if (!ncd)
         goto done;

@@ -16,6 +16,8 @@
 #include <omp.h>
 #endif
 #include "cli.h"
+#include "shdda/scene.h"
+#include "shdda/traj.h"
 
 static const char common_help[] =
 "Common options:\n"
@@ -585,4 +587,27 @@ char *cli_find_mesh_helper(void)
             return strdup(p);
     }
     return NULL;
+}
+
+int cli_traj_scene(const cli_common *c, const char *file, const sh_traj_data *d, sh_scene **sc)
+{
+    sh_status st;
+    sh_status_clear(&st);
+    *sc = NULL;
+    char tmpl[] = "/tmp/sh-traj-scene.XXXXXX";
+    int fd = mkstemp(tmpl);
+    if (fd < 0)
+        return cli_error(c, NULL, "cannot create a temporary file (%s)", strerror(errno));
+    close(fd);
+    int bad = sh_traj_extract_scene(d, tmpl, &st) != SH_OK || sh_scene_read(tmpl, sc, &st) != SH_OK;
+    unlink(tmpl);
+    if (bad) {
+        char what[4200];
+        snprintf(what, sizeof what, "%s: embedded scene", file);
+        return cli_status(c, what, &st);
+    }
+    if ((*sc)->n_bodies != d->n_bodies)
+        return cli_error(c, file, "the embedded scene has %d bodies, the frames %d",
+                         (*sc)->n_bodies, d->n_bodies);
+    return 0;
 }

@@ -134,4 +134,12 @@ void cli_json_number(FILE *fp, double v);
  * malloc'ed, or NULL (the library then uses $SH_MESH_HELPER). */
 char *cli_find_mesh_helper(void);
 
+/* The scene embedded in trajectory d (read from `file`), through a private
+ * temporary file; checks that it has the frames' body count.  Returns 0 and
+ * *sc, or the tool's exit code after printing the error. */
+struct sh_traj_data;
+struct sh_scene;
+int cli_traj_scene(const cli_common *c, const char *file, const struct sh_traj_data *d,
+                   struct sh_scene **sc);
+
 #endif

@@ -16,8 +16,6 @@
 #include "shdda/contact.h"
 #include "shdda/scene.h"
 #include "shdda/traj.h"
-#include <errno.h>
-#include <unistd.h>
 
 typedef struct contact_opts {
     int method;
@@ -749,26 +747,8 @@ static int traj_mode(const cli_common *c, const contact_opts *co, const char *fi
         rc = cli_error(c, file, "--frame %ld: the trajectory has %ld frames", k, d->n_frames);
         goto done;
     }
-    char tmpl[] = "/tmp/sh-contact-scene.XXXXXX";
-    int fd = mkstemp(tmpl);
-    if (fd < 0) {
-        rc = cli_error(c, NULL, "cannot create a temporary file (%s)", strerror(errno));
+    if ((rc = cli_traj_scene(c, file, d, &sc)))
         goto done;
-    }
-    close(fd);
-    int bad = sh_traj_extract_scene(d, tmpl, &st) != SH_OK || sh_scene_read(tmpl, &sc, &st) != SH_OK;
-    unlink(tmpl);
-    if (bad) {
-        char what[4200];
-        snprintf(what, sizeof what, "%s: embedded scene", file);
-        rc = cli_status(c, what, &st);
-        goto done;
-    }
-    if (sc->n_bodies != d->n_bodies) {
-        rc = cli_error(c, file, "the embedded scene has %d bodies, the frames %d", sc->n_bodies,
-                       d->n_bodies);
-        goto done;
-    }
     const int nb = d->n_bodies;
     for (int i = 0; i < nb; i++) {
         memcpy(sc->bodies[i].pose.pos, d->pos + 3 * ((size_t)k * nb + i), 3 * sizeof(double));

@@ -1160,25 +1160,7 @@ int main(int argc, char **argv)
         if (sh_traj_read(in, &d, &st) != SH_OK) {
             rc = cli_status(&c, in, &st);
         } else {
-            /* the embedded scene, through a private temporary file */
-            char tmpl[] = "/tmp/sh-export-scene.XXXXXX";
-            int fd = mkstemp(tmpl);
-            if (fd < 0) {
-                rc = cli_error(&c, NULL, "cannot create a temporary file (%s)",
-                               strerror(errno));
-            } else {
-                close(fd);
-                if (sh_traj_extract_scene(d, tmpl, &st) != SH_OK ||
-                    sh_scene_read(tmpl, &sc, &st) != SH_OK) {
-                    char what[4200];
-                    snprintf(what, sizeof what, "%s: embedded scene", in);
-                    rc = cli_status(&c, what, &st);
-                }
-                unlink(tmpl);
-            }
-            if (!rc && sc->n_bodies != d->n_bodies)
-                rc = cli_error(&c, in, "the embedded scene has %d bodies, the "
-                               "frames %d", sc->n_bodies, d->n_bodies);
+            rc = cli_traj_scene(&c, in, d, &sc);
             if (!rc)
                 rc = export_scene(&c, &o, in, &os, sc, d);
         }
