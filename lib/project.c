@@ -34,6 +34,7 @@
 #define BV (BW * BW)
 #define HS_SAFETY 1.25      /* sampled cell radius x this */
 #define R2S_SAFETY 1.5      /* sampled tangent-plane remainder x this */
+#define NRANGE_MARGIN 0.1   /* margin of the remainder's normal range, x r2 */
 #define SEED_MAX 64         /* basin check: seeds kept per query */
 #define RUN_MAX 12          /* basin check: extra Newton runs per query */
 
@@ -91,6 +92,10 @@ struct sh_proj_index {
     double *hs;         /* NV: sampled cell radius (x HS_SAFETY) */
     double *r2s;        /* NV: sampled |x(c + d) - x(c) - J d| bound over the
                            cell (x R2S_SAFETY) */
+    double *nlo, *nhi;  /* NV: sampled range of n . (x(c + d) - x(c) - J d)
+                           (the remainder's normal part; nhi ~ 0 where the
+                           patch curves away from the normal), with margins */
+    double *rts;        /* NV: sampled |tangential part of the remainder| */
     struct vstart {     /* NV: order-2 start data on the Newton chart */
         sh_surf_point sp;
         double t, ph;
@@ -256,7 +261,7 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
     sh_surf_point sp[NSS];
     for (int k = 0; k < NV; k++) {
         const root_cell *rc = &ix->cells[k];
-        double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0, e = 0;
+        double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0, e = 0, lo = 0, hi = 0, et = 0;
         for (int a = 0; a < NS; a++)
             for (int b = 0; b < NS; b++) {
                 th[a * NS + b] = tc + ht * (2.0 * a / (NS - 1) - 1);
@@ -271,9 +276,20 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
             }
             h = fmax(h, norm(d));
             e = fmax(e, norm(l));
+            double ln = dot(l, rc->n), lt[3] = {l[0] - ln * rc->n[0], l[1] - ln * rc->n[1],
+                                                l[2] - ln * rc->n[2]};
+            lo = fmin(lo, ln);
+            hi = fmax(hi, ln);
+            et = fmax(et, norm(lt));
         }
         ix->hs[k] = HS_SAFETY * h + 1e-13 * ix->size;
         ix->r2s[k] = R2S_SAFETY * e + 1e-13 * ix->size;
+        /* the one-sided range: safety factor and, for the extremum between
+         * samples (~e / 16 for a quadratic patch sampled at h / 2), a margin
+         * of NRANGE_MARGIN x the remainder */
+        ix->nlo[k] = R2S_SAFETY * lo - NRANGE_MARGIN * e - 1e-13 * ix->size;
+        ix->nhi[k] = R2S_SAFETY * hi + NRANGE_MARGIN * e + 1e-13 * ix->size;
+        ix->rts[k] = R2S_SAFETY * et + 1e-13 * ix->size;
         ix->hcell[k] = ix->hs[k];
     }
     ix->hmax = 0;
@@ -347,10 +363,13 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->bvid = malloc(NV * sizeof(int));
     ix->hs = malloc(NV * sizeof(double));
     ix->r2s = malloc(NV * sizeof(double));
+    ix->nlo = malloc(NV * sizeof(double));
+    ix->nhi = malloc(NV * sizeof(double));
+    ix->rts = malloc(NV * sizeof(double));
     ix->vs = malloc(NV * sizeof *ix->vs);
     if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
         !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
-        !ix->r2s || !ix->vs)
+        !ix->r2s || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
     const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
@@ -419,6 +438,9 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->bvid);
     free(ix->hs);
     free(ix->r2s);
+    free(ix->nlo);
+    free(ix->nhi);
+    free(ix->rts);
     free(ix->vs);
     free(ix);
 }
@@ -1340,11 +1362,19 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             if (t <= 0 || dot(wv, wv) >= t * t * (1 + 1e-15))
                 continue;
             const root_cell *rc = &ix->cells[k];
-            /* every point of the tangent parallelogram is at least the
-             * plane distance away: the same bound, cheaper first */
-            if (fabs(dot(wv, rc->n)) - ix->r2s[k] >= best - eps)
+            /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
+             * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away
+             * from p), its tangential part is at least the distance of the
+             * parallelogram's projection less rts */
+            double hn = dot(wv, rc->n);
+            double nb = hn + ix->nlo[k] > 0 ? hn + ix->nlo[k]
+                      : hn + ix->nhi[k] < 0 ? -(hn + ix->nhi[k]) : 0;
+            if (nb >= best - eps)
                 continue;
-            double lb = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0) - ix->r2s[k];
+            double bd = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0);
+            double tb = sqrt(fmax(bd * bd - hn * hn, 0)) - ix->rts[k];
+            double lb = tb > 0 ? sqrt(nb * nb + tb * tb) : nb;
+            lb = fmax(lb, bd - ix->r2s[k]);
             if (lb >= best - eps)
                 continue;
             w->lbv[k] = lb;
