@@ -43,7 +43,10 @@ OPT       := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sa
 SAN_LD    := -fsanitize=address,undefined
 endif
 
-CFLAGS_ALL := -std=gnu11 $(OPT) $(ARCH_FLAGS) -fopenmp -Wall -Wextra -Werror \
+# -fno-math-errno: nothing reads errno after a math call; sqrt then inlines
+# and vectorises (results unchanged: IEEE sqrt is correctly rounded either
+# way).  Not -ffast-math: no reassociation, no flush to zero.
+CFLAGS_ALL := -std=gnu11 $(OPT) $(ARCH_FLAGS) -fno-math-errno -fopenmp -Wall -Wextra -Werror \
               -Wno-unknown-pragmas -fPIC -Iinclude $(PKG_CFLAGS) \
               -DSH_VERSION_STRING=\"$(VERSION)\" $(CFLAGS)
 LDLIBS_ALL := -Wl,--push-state,--no-as-needed -lblas -Wl,--pop-state $(PKG_LIBS) -llapacke -llapack -lblas -lz -lm -fopenmp $(SAN_LD) $(LDLIBS)

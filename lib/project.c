@@ -89,6 +89,7 @@ struct sh_proj_index {
     double *bcov;       /* NBK: max |x_k - c| + hs_k: the block's patch */
     double *bv;         /* block b: bv[3 BV b ...]: BV x, BV y, BV z */
     int *bvid;          /* NV: grid index of the block-ordered vertices */
+    double *bhs;        /* NV: hs of the block-ordered vertices */
     double *hs;         /* NV: sampled cell radius (x HS_SAFETY) */
     double *r2s;        /* NV: sampled |x(c + d) - x(c) - J d| bound over the
                            cell (x R2S_SAFETY) */
@@ -318,6 +319,7 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
                 for (int e = 0; e < BW; e++, q++) {
                     int k = (bi * BW + a) * NG + bj * BW + e;
                     ix->bvid[b * BV + q] = k;
+                    ix->bhs[b * BV + q] = ix->hs[k];
                     for (int d = 0; d < 3; d++) {
                         ix->bv[3 * BV * b + d * BV + q] = ix->v[3 * k + d];
                         c[d] += ix->v[3 * k + d] / BV;
@@ -363,13 +365,14 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->bvid = malloc(NV * sizeof(int));
     ix->hs = malloc(NV * sizeof(double));
     ix->r2s = malloc(NV * sizeof(double));
+    ix->bhs = malloc(NV * sizeof(double));
     ix->nlo = malloc(NV * sizeof(double));
     ix->nhi = malloc(NV * sizeof(double));
     ix->rts = malloc(NV * sizeof(double));
     ix->vs = malloc(NV * sizeof *ix->vs);
     if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
         !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
-        !ix->r2s || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs)
+        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
     const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
@@ -438,6 +441,7 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->bvid);
     free(ix->hs);
     free(ix->r2s);
+    free(ix->bhs);
     free(ix->nlo);
     free(ix->nhi);
     free(ix->rts);
@@ -462,42 +466,44 @@ static inline void block_scan(const sh_proj_index *ix, int b, const double p[3],
 {
     const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV;
     const int *id = ix->bvid + BV * b;
+    double d2[BV];
+#pragma omp simd
     for (int q = 0; q < BV; q++) {
         double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2];
-        double d2 = dx * dx + dy * dy + dz * dz;
-        if (d2 < *bd || (d2 == *bd && id[q] < *best)) {
-            *bd = d2;
+        d2[q] = dx * dx + dy * dy + dz * dz;
+    }
+    for (int q = 0; q < BV; q++)
+        if (d2[q] < *bd || (d2[q] == *bd && id[q] < *best)) {
+            *bd = d2[q];
             *best = id[q];
         }
-    }
 }
 
 static int nearest_blocks(const sh_proj_index *ix, const double p[3],
                           double *dcb, double *d2out)
 {
-    const double *cx = ix->bc, *cy = cx + NBK, *cz = cy + NBK;
+    const double *cx = ix->bc, *cy = cx + NBK, *cz = cy + NBK, *br = ix->brad;
+    double lb[NBK], slack[NBK];
+#pragma omp simd
     for (int b = 0; b < NBK; b++) {
         double dx = cx[b] - p[0], dy = cy[b] - p[1], dz = cz[b] - p[2];
         dcb[b] = sqrt(dx * dx + dy * dy + dz * dz);
+        lb[b] = dcb[b] - br[b];
+        slack[b] = 1e-12 * (dcb[b] + br[b]);
     }
     int first = 0;
     double fl = INFINITY;
-    for (int b = 0; b < NBK; b++) {
-        double l = dcb[b] - ix->brad[b];
-        if (l < fl) {
-            fl = l;
+    for (int b = 0; b < NBK; b++)
+        if (lb[b] < fl) {
+            fl = lb[b];
             first = b;
         }
-    }
     double bd = INFINITY;
     int best = -1;
     block_scan(ix, first, p, &bd, &best);
     double sb = sqrt(bd);
     for (int b = 0; b < NBK; b++) {
-        if (b == first)
-            continue;
-        double l = dcb[b] - ix->brad[b];
-        if (l > sb + 1e-12 * (dcb[b] + ix->brad[b]))
+        if (b == first || lb[b] > sb + slack[b])
             continue;
         block_scan(ix, b, p, &bd, &best);
         sb = sqrt(bd);
@@ -709,12 +715,13 @@ static int tr_step(double E, double F, double G, double H00, double H01,
  * model at a positive-definite iterate says it cannot end below stop_above:
  * model minimum f - pred, less the last accepted step's model error
  * |actual - predicted decrease|, still >= stop_above^2 / 2; or once an
- * iterate is within sqrt(cap2) of one of the nfeet feet already found. */
+ * iterate is within sqrt(cap2) of one of the nfeet feet already found
+ * (*captured, if not NULL, is then set to 1). */
 static int newton_run(const sh_shape *s, const double p[3], int chart,
                       double t, double ph, const sh_surf_point *sp0,
                       const sh_proj_opts *o, double scale, double stop_above,
                       const double (*feet)[3], int nfeet, double cap2,
-                      sh_proj_result *r, sh_eval_ws *ev)
+                      sh_proj_result *r, sh_eval_ws *ev, int *captured)
 {
     sh_surf_point sp, tr;
     int it = 0, conv = 0, abandoned = 0;
@@ -772,6 +779,8 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         }
         if (cap || (pd && f - pred - merr >= fstop)) {
             abandoned = 1;
+            if (captured)
+                *captured = cap;
             break;
         }
         double sl = sqrt(fmax(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
@@ -833,7 +842,7 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
                         const sh_proj_opts *o, double scale,
                         sh_proj_result *r, sh_eval_ws *ev)
 {
-    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, NULL, 0, 0, r, ev);
+    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, NULL, 0, 0, r, ev, NULL);
 }
 
 /* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
@@ -1352,15 +1361,22 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
     for (int b = 0; b < NBK; b++) {
         if (w->dcb[b] - ix->bcov[b] >= best - eps)
             continue;
-        const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV;
+        const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV, *bh = ix->bhs + BV * b;
         const int *id = ix->bvid + BV * b;
+        /* |p - x_k| - hs_k >= best - eps, without the square root: one
+         * vector pass over the block, the other tests on the survivors */
+        long long in[BV];
+        const double be = best - eps;
+#pragma omp simd
         for (int q = 0; q < BV; q++) {
+            double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2], t = be + bh[q];
+            in[q] = (t > 0) & (dx * dx + dy * dy + dz * dz < t * t * (1 + 1e-15));
+        }
+        for (int q = 0; q < BV; q++) {
+            if (!in[q])
+                continue;
             int k = id[q];
             double wv[3] = {x[q] - p[0], y[q] - p[1], z[q] - p[2]};
-            /* |p - x_k| - hs_k >= best - eps, without the square root */
-            double t = best - eps + ix->hs[k];
-            if (t <= 0 || dot(wv, wv) >= t * t * (1 + 1e-15))
-                continue;
             const root_cell *rc = &ix->cells[k];
             /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
              * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away
@@ -1374,10 +1390,12 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             double bd = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0);
             double tb = sqrt(fmax(bd * bd - hn * hn, 0)) - ix->rts[k];
             double lb = tb > 0 ? sqrt(nb * nb + tb * tb) : nb;
-            lb = fmax(lb, bd - ix->r2s[k]);
-            if (lb >= best - eps)
+            /* the seeds' order and local minima use the ball bound (measured
+             * 5 % fewer evaluations than ordering by the tighter one) */
+            double lb0 = bd - ix->r2s[k];
+            if (fmax(lb, lb0) >= best - eps)
                 continue;
-            w->lbv[k] = lb;
+            w->lbv[k] = lb0;
             w->mark[k] = stamp;
             w->live[nl++] = k;
         }
@@ -1429,23 +1447,42 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
                 continue;
         }
         done[nd++] = k;
+        /* the run from the vertex; if it is captured by a foot already found
+         * where the cell is too curved for its vertex to stand for it (the
+         * same r2s test) and its tangent parallelogram passes closer to p
+         * than the best foot (lbv + r2s < best), runs from the cell's four
+         * quarter-cell centres: in a sharp concave cell the vertex can
+         * descend to a neighbouring minimum past one inside the cell (1 of
+         * 20,000 queries of the mix; the test fires on 3 % of queries) */
         const struct vstart *vs = &ix->vs[k];
-        sh_proj_result tr;
-        double cr = CAPTURE * ix->hs[k];
-        newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps,
-                   (const double (*)[3])feet, nft, cr * cr, &tr, w->ev);
-        runs++;
-        total += tr.iter;
-        tr.evals = tr.iter;
-        if (tr.converged) {
-            done[nd++] = foot_cell(&tr);
-            memcpy(feet[nft++], tr.foot, sizeof feet[0]);
-        }
-        /* a run that returns to the same foot differs by rounding only: keep
-         * the first (its iteration count is the one reported) */
-        if (tr.converged && fabs(tr.dist) < best - eps) {
-            best = fabs(tr.dist);
-            *r = tr;
+        const double cr = CAPTURE * ix->hs[k];
+        const int split = ix->r2s[k] > MODEL_R2S * best && w->lbv[k] + ix->r2s[k] < best - eps;
+        for (int sub = -1; sub < (split ? 4 : 0) && runs < RUN_MAX; sub++) {
+            sh_proj_result tr;
+            int captured = 0;
+            if (sub < 0)
+                newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps,
+                           (const double (*)[3])feet, nft, cr * cr, &tr, w->ev, &captured);
+            else
+                newton_run(s, p, 0, vtheta(k / NG) + (sub & 1 ? 0.5 : -0.5) * ht0,
+                           vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL, o, scale,
+                           best - eps, (const double (*)[3])feet, nft, cr * cr, &tr, w->ev,
+                           &captured);
+            runs++;
+            total += tr.iter + (sub >= 0);
+            tr.evals = tr.iter;
+            if (tr.converged) {
+                done[nd++] = foot_cell(&tr);
+                memcpy(feet[nft++], tr.foot, sizeof feet[0]);
+            }
+            /* a run that returns to the same foot differs by rounding only:
+             * keep the first (its iteration count is the one reported) */
+            if (tr.converged && fabs(tr.dist) < best - eps) {
+                best = fabs(tr.dist);
+                *r = tr;
+            }
+            if (sub < 0 && !captured)
+                break;
         }
     }
     r->evals = total;

@@ -146,6 +146,31 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     ref_grid_free(g);
     sh_proj_index_free(ix);
 }
+/* A query of the bench mix (grain 20001, degree 14, query 18205 of its
+ * 20,000) near a sharp concave cell whose vertex run descends to the
+ * neighbouring minimum (4.03327) past the closer one inside the cell
+ * (4.02971): the basin check's quarter-cell runs must find it.  Reference:
+ * global mode (branch and bound).  Tolerance 1e-10 x size, the issue's bar;
+ * the two minima differ by 1.7e-5 x size. */
+static void test_concave_cell_split(void)
+{
+    const double p[3] = {0x1.3cdc76581b4ap+5, -0x1.0c2dc568568a4p+6, -0x1.d807a8a8e0a31p+5};
+    sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
+    sh_proj_ws *w = sh_proj_ws_alloc(g1->N);
+    sh_proj_opts o, og;
+    sh_proj_opts_default(&o);
+    og = o;
+    og.global = 1;
+    sh_proj_result r, rg;
+    CHECK(sh_project_point(g1, ix, p, &o, &r, w) == SH_OK, "project");
+    CHECK(sh_project_point(g1, ix, p, &og, &rg, w) == SH_OK, "project --global");
+    CHECK(fabs(fabs(r.dist) - fabs(rg.dist)) <= 1e-10 * g1->mass.r_max,
+          "default %.12g, global %.12g", r.dist, rg.dist);
+    CHECK(fabs(rg.dist) < 4.0300, "global %.12g", rg.dist);
+    sh_proj_ws_free(w);
+    sh_proj_index_free(ix);
+}
+
 static void test_accuracy_20001(void) { accuracy_on(g1, 11); }
 static void test_accuracy_az(void) { accuracy_on(g2, 12); }
 
@@ -300,6 +325,7 @@ int main(void)
     RUN(test_normal_offsets);
     RUN(test_batch_threads);
     RUN(test_bad_args);
+    RUN(test_concave_cell_split);
     RUN(test_accuracy_20001);
     RUN(test_accuracy_az);
     sh_shape_free(g1);
