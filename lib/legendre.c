@@ -11,6 +11,8 @@ void sh_leg_tab_free(sh_leg_tab *t)
     if (!t)
         return;
     free(t->rec_a);
+    free(t->grec);
+    t->grec = NULL;
     t->rec_a = t->rec_b = t->lad_lo = t->lad_hi = t->diag = t->sub = NULL;
 }
 
@@ -21,8 +23,13 @@ int sh_leg_tab_init(sh_leg_tab *t, int N)
     /* one block: 4 tables of n, 2 of N+1 */
     size_t np = LEG_PAD_COUNT(N);
     t->rec_a = malloc((4 * n + 2 * (size_t)(N + 1) + 2 * np) * sizeof(double));
-    if (!t->rec_a)
+    t->grec = malloc(((size_t)(N + 1) / 4 * (N + 1) * 8 + 1) * sizeof(double));
+    if (!t->rec_a || !t->grec) {
+        free(t->rec_a);
+        free(t->grec);
+        t->rec_a = t->grec = NULL;
         return -1;
+    }
     t->padA = t->rec_a + 4 * n + 2 * (size_t)(N + 1);
     t->padB = t->padA + np;
     for (size_t i = 0; i < 2 * np; i++)
@@ -59,6 +66,14 @@ int sh_leg_tab_init(sh_leg_tab *t, int N)
             }
         }
     }
+    for (int g = 0; g < (N + 1) / 4; g++)
+        for (int i = 0; i <= N; i++)
+            for (int j = 0; j < 4; j++) {
+                int m = 4 * g + j, l = m + i;
+                double *q = t->grec + ((size_t)g * (N + 1) + i) * 8;
+                q[j] = i >= 1 && l <= N ? t->rec_a[LEG_IDX(N, l, m)] : 0.0;
+                q[4 + j] = i >= 1 && l <= N ? t->rec_b[LEG_IDX(N, l, m)] : 0.0;
+            }
     return 0;
 }
 
@@ -93,7 +108,44 @@ void sh_leg_eval_padded(const sh_leg_tab *t, double x, double s,
 {
     const int N = t->N, off = N + 1, len = (N + 1) * (N + 2);
     double pmm = 0.28209479177387814347; /* 1/sqrt(4 pi) */
-    for (int m = 0; m <= N; m++) {
+    /* full groups of 4 columns: the four recurrences in l side by side (the
+     * same operations per lane as the scalar loop below, so the same
+     * values).  A lane past its column's end computes 0 (zero weights) and
+     * stores it into the column's trailing pad, which holds m + 1 >= 1 zeros
+     * (lane j runs at most j steps past its end) */
+    const int ng = (N + 1) / 4;
+    double pm[4];
+    for (int g = 0; g < ng; g++) {
+        const int m0 = 4 * g;
+        for (int j = 0; j < 4; j++) {
+            int m = m0 + j;
+            if (m)
+                pmm *= t->diag[m] * s;
+            pm[j] = pmm;
+        }
+        double *c0 = P + LEG_PIDX(N, m0, m0), *c1 = c0 + (N + 2), *c2 = c1 + (N + 2),
+               *c3 = c2 + (N + 2);
+        typedef double v4 __attribute__((vector_size(32)));
+        v4 p1 = {pm[0], pm[1], pm[2], pm[3]}, p0 = {0, 0, 0, 0};
+        c0[0] = pm[0];
+        c1[0] = pm[1];
+        c2[0] = pm[2];
+        c3[0] = pm[3];
+        const double *q = t->grec + (size_t)g * (N + 1) * 8;
+        for (int i = 1; i <= N - m0; i++) {
+            v4 a, b;
+            __builtin_memcpy(&a, q + 8 * i, sizeof a);
+            __builtin_memcpy(&b, q + 8 * i + 4, sizeof b);
+            v4 p = a * (x * p1 - b * p0);
+            c0[i] = p[0];
+            c1[i] = p[1];
+            c2[i] = p[2];
+            c3[i] = p[3];
+            p0 = p1;
+            p1 = p;
+        }
+    }
+    for (int m = 4 * ng; m <= N; m++) {
         if (m)
             pmm *= t->diag[m] * s;
         int k0 = LEG_IDX(N, m, m), kp = LEG_PIDX(N, m, m);

@@ -25,6 +25,10 @@ typedef struct sh_leg_tab {
     int N;
     double *rec_a, *rec_b, *lad_lo, *lad_hi, *diag, *sub;
     double *padA, *padB;    /* ladder weights in the padded layout below */
+    /* recurrence weights for 4 columns at a time (m0 = 4g .. 4g+3, full
+     * groups only): grec[(g (N+1) + i) 8 + j] = rec_a of (m0+j+i, m0+j),
+     * + 4 the rec_b; zero where m0+j+i > N */
+    double *grec;
 } sh_leg_tab;
 
 /* Padded layout (single-point hot path): column m at a fixed stride N+2,
