@@ -565,6 +565,7 @@ static unsigned next_gen(sh_pair_ws *w)
     if (++w->gen == 0) {
         memset(w->stamp, 0, sizeof w->stamp);
         memset(w->sstamp, 0, sizeof w->sstamp);
+        memset(w->qcand, 0, sizeof w->qcand);
         w->gen = 1;
     }
     return w->gen;
@@ -897,9 +898,15 @@ static int in_box(const double box[6], const double x[3])
  * (body units); returns the vertex or -1, *d2 its squared distance.  Exact:
  * cubes of cells of growing half-width r around x's cell are searched until
  * the best distance is below r h (everything outside the cube is farther). */
+/* Interpolant seeds: a vertex that fails the discrete-minimum test by at most
+ * NEARLOCAL_RT x rtol is tested by the quadratic through its 3 x 3 values
+ * (1000-pair brute-force checks, 6 seeds: 20 finds every reference contact,
+ * 5 misses 2 of them; +2.5 % instructions in sh_pair_contacts). */
+#define NEARLOCAL_RT 20
 typedef struct seed {
     double val;
     int v, nb;
+    int weak;       /* from the interpolant rule (skipped near a contact) */
     double t, p;    /* start parameters on v's body (chart 0) */
 } seed;
 
@@ -1130,21 +1137,25 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, 
                 best = v;
             int i = v / PG, j = v % PG;
             int islocal = 1;
+            int nearlocal = 1;
             for (int di = -1; di <= 1; di++)
                 for (int dj = -1; dj <= 1; dj++) {
                     if (!di && !dj) continue;
                     int u = grid_nb(i, j, di, dj);
                     if (u < 0 || w->stamp[u] != gen) continue;
                     if (w->val[u] < w->val[v] - rtol) islocal = 0;
+                    if (w->val[u] < w->val[v] - NEARLOCAL_RT * rtol) nearlocal = 0;
                     if (w->comp[u] < 0) {
                         w->comp[u] = ncomp;
                         w->stack[sp++] = u;
                     }
                 }
+            w->qcand[v] = !islocal && nearlocal ? gen : 0;
             if (islocal && ns < maxsd) {
                 sd[ns].val = w->val[v];
                 sd[ns].v = v;
                 sd[ns].nb = w->nb[v];
+                sd[ns].weak = 0;
                 vertex_param(v, &sd[ns].t, &sd[ns].p);
                 w->sstamp[v] = gen;
                 ns++;
@@ -1191,8 +1202,47 @@ static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, 
         sd[ns].val = w->val[lo];
         sd[ns].v = lo;
         sd[ns].nb = w->nb[lo];
+        sd[ns].weak = 0;
         sd[ns].t = (i + 1) * PDT;
         sd[ns].p = (j + 0.5) * PDP;
+        ns++;
+    }
+    /* A narrow secondary basin next to a slope need not hold a discrete
+     * minimum, nor make the gradient wind: its nearest vertex sits a little
+     * above a downhill neighbour (2e-4 and 8e-4 in two of the misses).
+     * A near-local vertex within the contact range whose 3 x 3 quadratic
+     * interpolant is positive definite with its minimum inside the vertex's
+     * cell (|offset| <= half a grid step) seeds Newton too; skipped next to a
+     * seed and, like B's side, near a contact already found. */
+    const double qlim = d0 + P->pose.scale * pps->cover + Q->pose.scale * qs->cover;
+    for (int q = 0; q < cnt && ns < maxsd; q++) {
+        int v = w->list[q], i = v / PG, j = v % PG;
+        if (w->qcand[v] != gen || w->sstamp[v] == gen || w->val[v] > qlim)
+            continue;
+        double f[3][3];
+        int ok = 1, nbseed = 0;
+        for (int di = -1; di <= 1 && ok; di++)
+            for (int dj = -1; dj <= 1 && ok; dj++) {
+                int u = (di || dj) ? grid_nb(i, j, di, dj) : v;
+                if (u < 0 || w->stamp[u] != gen) { ok = 0; break; }
+                f[di + 1][dj + 1] = w->val[u];
+                if (u != v && w->sstamp[u] == gen) nbseed = 1;
+            }
+        if (!ok || nbseed)
+            continue;
+        double gi = 0.5 * (f[2][1] - f[0][1]), gj = 0.5 * (f[1][2] - f[1][0]);
+        double hii = f[2][1] - 2 * f[1][1] + f[0][1], hjj = f[1][2] - 2 * f[1][1] + f[1][0];
+        double hij = 0.25 * (f[2][2] - f[2][0] - f[0][2] + f[0][0]), det = hii * hjj - hij * hij;
+        if (!(hii > 0 && det > 0))
+            continue;
+        double ei = -(hjj * gi - hij * gj) / det, ej = -(hii * gj - hij * gi) / det;
+        if (fabs(ei) > 0.5 || fabs(ej) > 0.5)
+            continue;
+        sd[ns].val = w->val[v];
+        sd[ns].v = v;
+        sd[ns].nb = w->nb[v];
+        sd[ns].weak = 1;
+        vertex_param(v, &sd[ns].t, &sd[ns].p);
         ns++;
     }
     qsort(sd, ns, sizeof *sd, seed_cmp);
@@ -1505,7 +1555,7 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
                 s.u[1] = sd[k].p;
                 vertex_param(sd[k].nb, &s.u[2], &s.u[3]);
             }
-            if (side && nres) {
+            if ((side || sd[k].weak) && nres) {
                 /* B's side re-seeds almost every contact A's side found
                  * (97 % of its Newton runs ended on a duplicate in the
                  * 1000-grain drop): skip a seed whose two vertices both lie
@@ -1888,6 +1938,7 @@ int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
             sd[ns].val = w->cval[i];
             sd[ns].v = coarse_vertex(ci);
             sd[ns].nb = coarse_vertex(w->cib[w->cnb[i]]);
+            sd[ns].weak = 0;
             ns++;
         }
     }

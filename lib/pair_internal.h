@@ -59,6 +59,7 @@ struct sh_pair_ws {
     double val[PNV];        /* signed vertex distance estimate */
     double gr[2 * PNV];     /* its gradient in (theta, phi) (direction only) */
     unsigned sstamp[PNV];   /* == gen: vertex is a discrete-minimum seed */
+    unsigned qcand[PNV];    /* == gen: a near-local minimum (interpolant test) */
     int nb[PNV];            /* nearest vertex of the other body */
     int comp[PNV];
     int list[PNV], stack[PNV];
