@@ -124,11 +124,12 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
      * (docs/BENCHMARKS.md §3): bar 0, the issue's 1e-10 x size */
     CHECK(wrong == 0, "%d of %zu in a wrong basin (%d without the basin check)", wrong, n, wrong0);
     CHECK(wrong <= wrong0, "basin check: %d wrong, local alone %d", wrong, wrong0);
-    /* cost: the basin check adds ~1.3 runs per query, most abandoned after
-     * 2-3 iterations (docs/CONTACT.md); measured mean evaluations 8.9 and
-     * 5.9 on these two sets, 8.4 on the bench's 20,000: a bar of 10 catches
-     * a check that stops abandoning or skipping */
-    CHECK((double)sumev / n <= 10.0, "mean evaluations %.2f", (double)sumev / n);
+    /* cost: the basin check adds ~1 run per query, most abandoned after 1-2
+     * iterations (docs/CONTACT.md); measured mean evaluations 6.4 and 4.7 on
+     * these two sets, 5.8 on the bench's 20,000 (2026-12-20; 8.9 and 5.9
+     * before the one-sided bound and the early capture): a bar of 8 catches
+     * a check that stops abandoning or skipping (Newton alone: ~3.7) */
+    CHECK((double)sumev / n <= 8.0, "mean evaluations %.2f", (double)sumev / n);
     CHECK(sbad == 0, "%d inside points with a non-negative distance", sbad);
     /* global: every point within 1e-10 x size of the reference */
     CHECK(gbad == 0, "global: %d of %d off (max err %.3g)", gbad, ng, maxe_g);
