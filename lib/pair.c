@@ -894,10 +894,6 @@ static int in_box(const double box[6], const double x[3])
            x[2] >= box[4] && x[2] <= box[5];
 }
 
-/* Nearest vertex of the shape to body-frame point x within radius rad
- * (body units); returns the vertex or -1, *d2 its squared distance.  Exact:
- * cubes of cells of growing half-width r around x's cell are searched until
- * the best distance is below r h (everything outside the cube is farther). */
 /* Interpolant seeds: a vertex that fails the discrete-minimum test by at most
  * NEARLOCAL_RT x rtol is tested by the quadratic through its 3 x 3 values
  * (1000-pair brute-force checks, 6 seeds: 20 finds every reference contact,
