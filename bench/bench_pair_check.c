@@ -8,7 +8,8 @@
  * and the largest gap errors, and the time of the reference and of the api.
  * Each missed or false contact is described on stderr.  Exit status 0 even
  * with misses (a report); 1 if the run fails (a grain cannot be loaded).
- * Usage: bench_pair_check [pairs (default 1000)] [seed (default 4242)] */
+ * Usage: bench_pair_check [pairs (default 1000)] [seed (default 4242)]
+ *        [--both-sides] [--max-overlap D (default 0.05: overlaps 1e-4 .. D)] */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,9 +33,11 @@ int main(int argc, char **argv)
 {
     /* [pairs] [seed] [--both-sides] */
     int both = 0, npos = 0, npairs = 1000;
+    double maxov = 0.05;
     unsigned long seed = 4242;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--both-sides")) both = 1;
+        else if (!strcmp(argv[i], "--max-overlap") && i + 1 < argc) maxov = atof(argv[++i]);
         else if (npos++ == 0) npairs = atoi(argv[i]);
         else seed = strtoul(argv[i], NULL, 10);
     }
@@ -61,6 +64,7 @@ int main(int argc, char **argv)
     po.verbose = 1;
     po.gap_tol = 1e-9; /* issue 4: distances to 1e-9 x size */
     po.both_sides = both;
+    if (maxov > 1e-4 && maxov < 0.5) po.max_overlap = maxov;
     pref_stats st;
     double t0 = bench_now();
     int rc = pref_check(G, NG, npairs, rng, &po, &st);
@@ -77,14 +81,18 @@ int main(int argc, char **argv)
            G[0].s->N, mach, both ? ", seeds from both bodies (both_sides = 1)" : "");
     printf("%d random pose pairs (seed %lu) of 4 Ottawa grains (%s, %s, %s, %s; degree %d, unit-sphere scaling, "
            "size = r_max = 1): target gaps log-uniform in 1e-6 .. 0.3, every fifth pair overlapping by "
-           "1e-4 .. 0.05; d_contact = min(0.05, max(0.02, 1.5 |gap|)).  Reference (`bench/pair_ref.h`, shared with "
+           "1e-4 .. %g; d_contact = min(0.05, max(0.02, 1.5 |gap|)).  Reference (`bench/pair_ref.h`, shared with "
            "`tests/unit/test_pair.c`): 120 x 240 grid on A, exact point-to-surface signed distance to B, local "
-           "minima polished by finite-difference Newton.  A reference contact (gap <= 0.95 d_contact) is found "
+           "minima polished by finite-difference Newton; the deepest point (dmin: the grid minimum polished, "
+           "and where that is no critical point, a kink on B's medial axis, a derivative-free zoom of the exact "
+           "signed distance).  A reference contact (gap <= 0.95 d_contact) is found "
            "when an api contact (`sh_pair_contacts`) has its point on A within 1e-5 and its gap within 1e-6; "
-           "false: an api contact deeper than the reference minimum (by > 1e-9) or penetrating when the "
-           "reference is separated.  Gap errors: `sh_pair_closest` against the reference minimum, and matched "
-           "contacts.  Classes by the pair's target gap.\n\n",
-           npairs, seed, ids[0], ids[1], ids[2], ids[3], Nr);
+           "false: an api contact deeper than its point lies in B (the exact signed distance of its point, by "
+           "> 1e-9) or penetrating when the "
+           "reference is separated; an overlap (dmin < -1e-9) is not reported when no api contact "
+           "penetrates.  Gap errors: `sh_pair_closest` against dmin, and matched "
+           "contacts.  Classes by the pair's target gap (the overlap class's upper bound is %g).\n\n",
+           npairs, seed, ids[0], ids[1], ids[2], ids[3], Nr, po.max_overlap, po.max_overlap);
     printf("| gap class (target, x size) | pairs | reference contacts | api contacts | missed | false | max gap "
            "error closest | max gap error contacts |\n");
     printf("|---|---|---|---|---|---|---|---|\n");
@@ -100,19 +108,19 @@ int main(int argc, char **argv)
     print_err(st.emax_closest, st.pairs > 0);
     print_err(st.emax_contact, st.nref > st.nmiss);
     printf("\n\n");
-    printf("%d pairs (%d overlapping, %d with several contacts): %d reference contacts, %d api, %d missed "
-           "(%.2f %%), %d false, %d unconverged reported, %d wrong overlap sign, %d closest not found, %d "
+    printf("%d pairs (%d overlapping, %d of them at a kink, %d overlaps not reported, api deepest above the reference's by at most %.2e; "
+           "%d with several contacts): %d reference contacts, %d api, %d missed (%.2f %%), %d false, %d verified below the reference's deepest, %d unconverged reported, %d wrong overlap sign, %d closest not found, %d "
            "contacts calls failed; max |gap error| closest %.2e, contacts %.2e (%d + %d above 1e-9); closest "
            "Newton iterations mean %.1f max %d\n\n",
-           st.pairs, st.nover, st.multi, st.nref, st.napi, st.nmiss, st.nref ? 100.0 * st.nmiss / st.nref : 0.0,
-           st.nfalse, st.nunconv, st.nsign, st.nclosest_lost, st.nstatus, st.emax_closest, st.emax_contact,
+           st.pairs, st.nover, st.nkink, st.nover_miss, st.emax_depth, st.multi, st.nref, st.napi, st.nmiss, st.nref ? 100.0 * st.nmiss / st.nref : 0.0,
+           st.nfalse, st.nref_short, st.nunconv, st.nsign, st.nclosest_lost, st.nstatus, st.emax_closest, st.emax_contact,
            st.nclosest_tol, st.ncontact_tol, st.it_mean, st.it_max);
     double tapi = st.t_closest + st.t_contacts;
     printf("Time: reference %.1f s (%.1f ms/pair); api %.3f s (%.3f ms/pair: sh_pair_closest %.3f, "
            "sh_pair_contacts %.3f; reference / api %.0f x); placing the pairs %.2f s; total %.1f s\n\n",
            st.t_ref, 1e3 * st.t_ref / st.pairs, tapi, 1e3 * tapi / st.pairs, 1e3 * st.t_closest / st.pairs,
            1e3 * st.t_contacts / st.pairs, tapi > 0 ? st.t_ref / tapi : 0.0, st.t_place, ttot);
-    int met = st.nmiss == 0 && st.nfalse == 0 && st.nsign == 0 && st.nclosest_lost == 0 && st.nstatus == 0 &&
+    int met = st.nmiss == 0 && st.nover_miss == 0 && st.emax_depth <= 1e-9 && st.nfalse == 0 && st.nsign == 0 && st.nclosest_lost == 0 && st.nstatus == 0 &&
               st.nunconv == 0 && st.emax_closest <= 1e-9 && st.emax_contact <= 1e-9;
     printf("Issue 4 bar (no missed contact, no false overlap, distances to 1e-9 x size): %s\n",
            met ? "met" : "not met");

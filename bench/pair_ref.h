@@ -263,13 +263,84 @@ PREF_FN double pref_phi_polish(pref_ctx *c, double t, double p, double a[3], dou
     return f;
 }
 
+/* Brute-force minimum of phi near (t, p): a pattern search on a 15 x 15
+ * grid of exact signed distances over a window of half-width hw (0.06 rad
+ * at first) centred at the best point so far: re-centred without shrinking
+ * while a grid point beats the centre, halved when none does, until 1e-12
+ * rad (at most 400 rounds).  Needs no gradient, so it also converges to a
+ * kink (a minimum where A's point lies on B's medial axis: phi = max of two
+ * smooth branches, V-shaped across the kink curve, whose descent-based
+ * polish stalls); re-centring lets it follow the kink's narrow valley,
+ * which a window that shrinks every round cannot (measured: 4.3e-10 and
+ * 1e-6 short of the api's verified kink points), though a pattern search
+ * can also stall on a nonsmooth function.  ~10,000-80,000 projections.
+ * Returns phi, fills A's point a. */
+PREF_FN double pref_phi_zoom(pref_ctx *c, double t, double p, double a[3])
+{
+    int chart = 0;
+    pref_norm_chart(&chart, &t, &p);
+    double f = pref_phi_eval(c, chart, t, p, a, NULL, NULL), hw = 0.06, t_start = t, p_start = p;
+    for (int round = 0; round < 400 && hw > 1e-12; round++) {
+        double bt = t, bp = p;
+        int moved = 0;
+        for (int i = -7; i <= 7; i++)
+            for (int j = -7; j <= 7; j++) {
+                double t2 = t + hw * i / 7, p2 = p + hw * j / 7, a2[3];
+                if ((!i && !j) || !(t2 > 0 && t2 < M_PI)) continue;
+                double f2 = pref_phi_eval(c, chart, t2, p2, a2, NULL, NULL);
+                if (f2 < f) {
+                    f = f2;
+                    bt = t2;
+                    bp = p2;
+                    moved = 1;
+                    memcpy(a, a2, 3 * sizeof(double));
+                }
+            }
+        t = bt;
+        p = bp;
+        if (!moved)
+            hw *= 0.5;
+    }
+    /* and a window shrunk by 0.75 every round from the start: it can stall
+     * elsewhere on the valley; both are upper bounds, the lower is kept */
+    double t0 = t_start, p0 = p_start, a0[3], f0 = pref_phi_eval(c, chart, t0, p0, a0, NULL, NULL);
+    for (hw = 0.06; hw > 1e-12; hw *= 0.75) {
+        double bt = t0, bp = p0;
+        for (int i = -7; i <= 7; i++)
+            for (int j = -7; j <= 7; j++) {
+                double t2 = t0 + hw * i / 7, p2 = p0 + hw * j / 7, a2[3];
+                if ((!i && !j) || !(t2 > 0 && t2 < M_PI)) continue;
+                double f2 = pref_phi_eval(c, chart, t2, p2, a2, NULL, NULL);
+                if (f2 < f0) {
+                    f0 = f2;
+                    bt = t2;
+                    bp = p2;
+                    memcpy(a0, a2, sizeof a2);
+                }
+            }
+        t0 = bt;
+        p0 = bp;
+    }
+    if (f0 < f) {
+        f = f0;
+        memcpy(a, a0, sizeof a0);
+    }
+    return f;
+}
+
 #define PREF_RNT 120
 #define PREF_RNP 240
 #define PREF_MAXREF 32
 typedef struct pref_res {
     int n;
     double gap[PREF_MAXREF], a[PREF_MAXREF][3], b[PREF_MAXREF][3];
-    double gmin;
+    double gmin;  /* smallest critical value of phi (a smooth contact) */
+    double dmin;  /* smallest phi found at all: the grid minimum polished by
+                     descent, kinks included (where A's point lies on B's
+                     medial axis, equidistant to two feet, the deepest point
+                     of a deep overlap is no critical point); phi of an actual
+                     surface point, so an upper bound of the true minimum */
+    double da[3]; /* A's point of dmin (world) */
 } pref_res;
 
 /* all local minima of phi below dcut (plus the global minimum if any is
@@ -280,6 +351,8 @@ PREF_FN void pref_reference(pref_ctx *c, const double boxB[6], double dcut, pref
     static unsigned char in[PREF_RNT * PREF_RNP];
     rr->n = 0;
     rr->gmin = INFINITY;
+    rr->dmin = INFINITY;
+    int qmin = -1;
     double cpos[3];
     memcpy(cpos, c->pb.pos, sizeof cpos);
     double rB = 1.05 * c->pb.scale * c->B->s->mass.r_max + dcut + 0.05;
@@ -300,7 +373,23 @@ PREF_FN void pref_reference(pref_ctx *c, const double boxB[6], double dcut, pref
                 continue;
             val[q] = pref_phi_eval(c, 0, t, p, a, NULL, NULL);
             in[q] = 1;
+            if (qmin < 0 || val[q] < val[qmin]) qmin = q;
         }
+    if (qmin >= 0) {
+        double a[3], b[3], gn;
+        rr->dmin = pref_phi_polish(c, (qmin / PREF_RNP + 0.5) * M_PI / PREF_RNT, 2 * M_PI * (qmin % PREF_RNP) / PREF_RNP,
+                                   a, b, &gn);
+        if (!(rr->dmin <= val[qmin])) rr->dmin = val[qmin];
+        memcpy(rr->da, a, sizeof a);
+        /* a penetration whose deepest point is no critical point: a kink */
+        if (rr->dmin < 0 && gn > 1e-6) {
+            double f = pref_phi_zoom(c, (qmin / PREF_RNP + 0.5) * M_PI / PREF_RNT, 2 * M_PI * (qmin % PREF_RNP) / PREF_RNP, a);
+            if (f < rr->dmin) {
+                rr->dmin = f;
+                memcpy(rr->da, a, sizeof a);
+            }
+        }
+    }
     for (int i = 0; i < PREF_RNT; i++)
         for (int j = 0; j < PREF_RNP; j++) {
             int q = i * PREF_RNP + j;
@@ -319,9 +408,19 @@ PREF_FN void pref_reference(pref_ctx *c, const double boxB[6], double dcut, pref
             double a[3], b[3], gn;
             double f = pref_phi_polish(c, (i + 0.5) * M_PI / PREF_RNT, 2 * M_PI * j / PREF_RNP, a, b, &gn);
             /* a minimum of phi where the foot on B jumps (a kink, gradient
-             * not zero) is no critical point of the distance: no contact */
-            if (gn > 1e-6)
+             * not zero) is no critical point of the distance: no smooth
+             * contact; inside B it may be the deepest point (zoomed, below,
+             * unless it is the grid minimum, zoomed already) */
+            if (gn > 1e-6) {
+                if (f < 0 && q != qmin && f < rr->dmin + 0.01) {
+                    double az[3], fz = pref_phi_zoom(c, (i + 0.5) * M_PI / PREF_RNT, 2 * M_PI * j / PREF_RNP, az);
+                    if (fz < rr->dmin) {
+                        rr->dmin = fz;
+                        memcpy(rr->da, az, sizeof az);
+                    }
+                }
                 continue;
+            }
             int dup = 0;
             for (int r = 0; r < rr->n; r++) {
                 double d = 0;
@@ -329,6 +428,7 @@ PREF_FN void pref_reference(pref_ctx *c, const double boxB[6], double dcut, pref
                 if (sqrt(d) < 1e-5) dup = 1;
             }
             if (f < rr->gmin) rr->gmin = f;
+            if (f < rr->dmin) { rr->dmin = f; memcpy(rr->da, a, sizeof a); }
             if (dup || rr->n >= PREF_MAXREF || !(f < dcut))
                 continue;
             rr->gap[rr->n] = f;
@@ -364,6 +464,8 @@ typedef struct pref_opts {
                        n_closest_tol / n_contact_tol (and described if verbose) */
     int both_sides; /* sh_pair_opts.both_sides for the sh_pair_contacts call
                        (the placement and sh_pair_closest use the defaults) */
+    double max_overlap; /* overlapping pairs' target depth: 1e-4 .. this (x size;
+                           the issue's 0.05 by default) */
 } pref_opts;
 
 PREF_FN void pref_opts_default(pref_opts *o)
@@ -371,6 +473,7 @@ PREF_FN void pref_opts_default(pref_opts *o)
     o->verbose = 0;
     o->gap_tol = 1e-9;
     o->both_sides = 0;
+    o->max_overlap = 0.05;
 }
 
 typedef struct pref_class_stats {
@@ -380,14 +483,24 @@ typedef struct pref_class_stats {
 
 typedef struct pref_stats {
     int pairs;        /* pose pairs run */
-    int nover;        /* pairs whose reference minimum is an overlap */
+    int nover;        /* pairs whose reference minimum (dmin) is an overlap */
+    int nover_miss;   /* overlapping pairs (dmin < -1e-9) without a penetrating api
+                         contact: an overlap the simulator would not see */
+    int nkink;        /* overlapping pairs whose deepest point is a kink (dmin below
+                         every smooth critical value by > 1e-9) */
+    double emax_depth; /* overlapping pairs: max (deepest api gap - dmin, 0) (x size):
+                          how much shallower than the reference the api's deepest is */
     int multi;        /* pairs with several reference contacts (below 1.5 |g| or d_contact) */
     int nref;         /* reference contacts checked (gap <= 0.95 d_contact) */
     int napi;         /* contacts returned by sh_pair_contacts (at most 16 per pair) */
     int nmiss;        /* checked reference contacts without an api contact (a within
                          1e-5, gap within 1e-6) */
-    int nfalse;       /* api contacts deeper than the reference minimum - 1e-9, or
-                         penetrating when the reference is separated */
+    int nfalse;       /* api contacts deeper than their point's exact signed distance
+                         to B (by > 1e-9), or penetrating when the reference is
+                         separated */
+    int nref_short;   /* api contacts (and closest results), not false, below the
+                         reference's deepest by > 1e-9: where the reference missed
+                         the deepest point */
     int nunconv;      /* api contacts reported with converged == 0 */
     int nsign;        /* closest: overlap sign differs from the reference's */
     int nclosest_lost; /* closest: not found by the api, or no reference minimum */
@@ -443,7 +556,7 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
         const pref_grain *ga = &G[k % ngrain], *gb = &G[(k / ngrain + k + 1) % ngrain];
         double g;
         if (k % 5 == 4)
-            g = -pow(10, -4 + (log10(0.05) + 4) * gsl_rng_uniform(rng)); /* overlap to 5 % */
+            g = -pow(10, -4 + (log10(opt->max_overlap) + 4) * gsl_rng_uniform(rng)); /* overlap to 5 % */
         else
             g = pow(10, -6 + (log10(0.3) + 6) * gsl_rng_uniform(rng));
         pref_class_stats *cl = &st->cls[pref_class_of(g)];
@@ -474,25 +587,36 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
         sh_pair_closest(&A, &B, 0.5, &o, &c, &found, w, NULL);
         double t3 = pref_now();
         st->t_closest += t3 - t2;
-        if (!(found && isfinite(rr.gmin))) {
+        if (!(found && isfinite(rr.dmin))) {
             st->nclosest_lost++;
             if (verbose)
                 fprintf(stderr, "#   pair %d (target gap %.3e): closest not found (api found %d, ref %g)\n", k, g,
-                        found, rr.gmin);
+                        found, rr.dmin);
         } else {
-            double e = fabs(c.gap - rr.gmin);
+            /* deeper than the reference's deepest and verified (its gap is
+             * its point's exact signed distance): the reference grid missed
+             * the deepest point, no error of the api */
+            double e = fabs(c.gap - rr.dmin);
+            if (c.gap < rr.dmin - tol &&
+                fabs(pref_phi_eval(&rc, c.chart_a, c.ta, c.pa, (double[3]){0}, NULL, NULL) - c.gap) <= tol) {
+                e = 0;
+                st->nref_short++;
+                if (verbose)
+                    fprintf(stderr, "#   pair %d: closest gap %.12e (verified) below the reference minimum %.12e\n", k,
+                            c.gap, rr.dmin);
+            }
             st->emax_closest = pref_fmax_nan(st->emax_closest, e);
             cl->emax_closest = pref_fmax_nan(cl->emax_closest, e);
             if (!(e <= tol)) {
                 st->nclosest_tol++;
                 if (verbose)
                     fprintf(stderr, "#   pair %d (target gap %g): closest gap %.15g vs reference %.15g\n", k, g,
-                            c.gap, rr.gmin);
+                            c.gap, rr.dmin);
             }
-            if ((c.gap < 0) != (rr.gmin < 0)) {
+            if ((c.gap < 0) != (rr.dmin < 0)) {
                 st->nsign++;
                 if (verbose)
-                    fprintf(stderr, "#   pair %d: overlap %d vs reference %d\n", k, c.gap < 0, rr.gmin < 0);
+                    fprintf(stderr, "#   pair %d: overlap %d vs reference %d\n", k, c.gap < 0, rr.dmin < 0);
             }
             st->it_sum += c.iter;
             st->nit++;
@@ -501,6 +625,9 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
         /* all contacts within d_contact */
         o.d_contact = dcut;
         o.both_sides = opt->both_sides;
+        /* the search depth covers the target overlap (a caller sets max_pen
+         * to the depths its scene can reach; the default is 0.05 size) */
+        if (g < 0) o.max_pen = fmax(o.max_pen, 1.2 * fabs(g));
         sh_pair_contact cs[16];
         int n = 0;
         double t4 = pref_now();
@@ -514,7 +641,26 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
         st->napi += n;
         cl->napi += n;
         if (rr.n > 1) st->multi++;
-        if (rr.gmin < 0) st->nover++;
+        if (rr.dmin < 0) st->nover++;
+        if (rr.dmin < -1e-9) {
+            double dapi = INFINITY;
+            for (int q = 0; q < n; q++)
+                if (cs[q].gap < dapi) dapi = cs[q].gap;
+            if (rr.dmin < rr.gmin - 1e-9) st->nkink++;
+            if (!(dapi < 0)) {
+                st->nover_miss++;
+                if (verbose)
+                    fprintf(stderr, "#   pair %d: overlap %.3e (smooth minimum %.3e) not reported (api %d, deepest %.3e)\n",
+                            k, rr.dmin, rr.gmin, n, dapi);
+            } else {
+                /* the api's deepest may lie below the reference's (an upper
+                 * bound; checked for falsity below), not above it */
+                double e = dapi > rr.dmin ? dapi - rr.dmin : 0.0;
+                st->emax_depth = pref_fmax_nan(st->emax_depth, e);
+                if (verbose && !(e <= tol))
+                    fprintf(stderr, "#   pair %d: deepest api gap %.15g above the reference's %.15g\n", k, dapi, rr.dmin);
+            }
+        }
         for (int r = 0; r < rr.n; r++) {
             if (rr.gap[r] > 0.95 * dcut)
                 continue; /* beyond or at the threshold: either answer is right */
@@ -557,14 +703,23 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
             }
         }
         for (int q = 0; q < n; q++) {
-            /* no contact deeper than the reference's deepest, none
-             * penetrating when the reference is separated */
-            if (cs[q].gap < rr.gmin - 1e-9 || (rr.gmin > 0 && cs[q].gap < 0)) {
+            /* false: a contact deeper than its point a lies in B (the exact
+             * signed distance of a, one global projection: a penetration's
+             * depth is a's distance to B's surface), or penetrating when
+             * the reference is separated; a verified contact below the
+             * reference's deepest shows the reference's grid missed it */
+            double pa = pref_phi_eval(&rc, cs[q].chart_a, cs[q].ta, cs[q].pa, (double[3]){0}, NULL, NULL);
+            if (cs[q].gap < pa - 1e-9 || (rr.dmin > 0 && cs[q].gap < 0)) {
                 st->nfalse++;
                 cl->nfalse++;
                 if (verbose)
-                    fprintf(stderr, "#   pair %d: api contact gap %.3e below reference minimum %.3e\n", k,
-                            cs[q].gap, rr.gmin);
+                    fprintf(stderr, "#   pair %d: api contact gap %.9e, its point's signed distance %.9e (reference "
+                            "minimum %.9e)\n", k, cs[q].gap, pa, rr.dmin);
+            } else if (cs[q].gap < rr.dmin - 1e-9) {
+                st->nref_short++;
+                if (verbose)
+                    fprintf(stderr, "#   pair %d: api contact gap %.9e (verified) below the reference minimum %.9e\n",
+                            k, cs[q].gap, rr.dmin);
             }
             if (!cs[q].converged) {
                 st->nunconv++;

@@ -957,7 +957,7 @@ static inline int pair_block_nearest(const sh_pair_shape *qs, int b, double x0, 
  * region's minimum and every local minimum.  rho (world) bounds the
  * overlap box; d0 = max(d_contact, max_pen) sets the search radius with
  * the block covering radii.  Returns the number of seeds. */
-static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, double d0,
+__attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_pair_body *Q, double rho, double d0,
                       sh_pair_ws *w, seed *sd, int maxsd)
 {
     unsigned gen = next_gen(w);
@@ -1324,7 +1324,8 @@ static int nest_eval(const sh_pair_body *A, const sh_pair_body *B, int ca, doubl
  * onto B.  Slower than the common-normal Newton (five projections per
  * iteration) but it cannot stall at a non-root of a merit function: phi
  * itself decreases.  Used when the common-normal Newton fails from a
- * penetrating seed.  Returns 1 with s at the solution (evaluated, order 1). */
+ * penetrating seed.  Returns 1 with s at the solution (evaluated, order 1);
+ * 0 with s's parameters at the last iterate and s->f its phi. */
 static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, int max_iter,
                       double gtol, int *iters, sh_pair_ws *w)
 {
@@ -1393,12 +1394,287 @@ static int nested_min(const sh_pair_body *A, const sh_pair_body *B, nstate *s, i
             break;
     }
     *iters = it > max_iter ? max_iter : it;
-    if (!conv)
-        return 0;
+    /* the last iterate also on failure (kink_min starts there) */
     s->ca = ca; s->cb = cb;
     s->u[0] = t; s->u[1] = p; s->u[2] = tb; s->u[3] = pb;
+    s->f = f;
+    if (!conv)
+        return 0;
     sh_pair_eval_world(A, ca, t, p, 1, &s->A, w->ew);
     sh_pair_eval_world(B, cb, tb, pb, 1, &s->B, w->ew);
+    return 1;
+}
+
+/* ---- deep overlaps: the deepest point on B's medial axis ----------------
+ * Inside B the signed distance is phi = -min_i d_i over B's local feet, a
+ * max of smooth branches.  A penetration deeper than B's local thickness
+ * has its deepest point of A where two branches meet (A's point on B's
+ * medial axis, equidistant to two feet): no critical point of either
+ * branch, so nested_min stalls next to it (gradient not zero, no descent
+ * left) and the common-normal systems have no root there.  Found in the
+ * brute-force check (bench_pair_check seed 99, pair 805: an 8.8 % overlap
+ * reported as a touching contact).  kink_min solves the two-branch
+ * optimality system, 0 in the convex hull of the branch gradients:
+ *   lam g1(u) + (1 - lam) g2(u) = 0,   phi1(u) - phi2(u) = 0,
+ * for A's parameters u and the weight lam in (0, 1), by Newton with
+ * finite-difference branch Hessians (each branch a warm-started projection
+ * onto B), and reports the point once per foot. */
+
+#define KINK_MAXF 8
+
+/* B's feet of world point x (local minima of the distance, within dmax): a
+ * local projection from each of B's grid vertices within dmax + cover of x
+ * (every foot at distance <= dmax has a vertex within cover of it, the
+ * grid's covering radius; the two feet of a kink can lie a few cells apart
+ * with no discrete distance minimum between them, so no vertex is skipped:
+ * ~100 projections, on the rare deep-overlap path only).  Writes distinct
+ * feet sorted by distance (at most KINK_MAXF, the nearest); returns their
+ * number. */
+static int kink_feet(const sh_pair_body *B, const double x[3], double dmax, int *fc, double *ft, double *fp,
+                     double *fd, sh_pair_ws *w)
+{
+    double xb[3];
+    world_to_body(B, x, xb);
+    double is = 1.0 / B->pose.scale, r = is * dmax + B->ps->cover, r2 = r * r;
+    const double *xv = B->ps->xv;
+    double fw[3 * KINK_MAXF];   /* the feet, world */
+    sh_proj_opts po;
+    sh_proj_opts_default(&po);
+    po.basin_check = 0;
+    po.sign_check = 0;
+    po.tol = 1e-13;
+    int nf = 0;
+    for (int v = 0; v < PNV; v++) {
+        double dx = xv[3 * v] - xb[0], dy = xv[3 * v + 1] - xb[1], dz = xv[3 * v + 2] - xb[2];
+        if (dx * dx + dy * dy + dz * dz > r2) continue;
+        double t, p;
+        vertex_param(v, &t, &p);
+        sh_proj_result pr;
+        if (sh_project_point_from(B->shape, xb, 0, t, p, &po, &pr, w->pw) != SH_OK || !isfinite(pr.dist))
+            continue;
+        double d = B->pose.scale * fabs(pr.dist), fx[3];
+        if (!(d <= dmax)) continue;
+        body_to_world(B, pr.foot, fx);
+        int dup = 0;
+        for (int q = 0; q < nf && !dup; q++)
+            dup = v3dist(fw + 3 * q, fx) <= 1e-7 * B->radius;
+        if (dup || (nf == KINK_MAXF && !(d < fd[nf - 1]))) continue;
+        /* insert sorted by distance, keep the KINK_MAXF nearest */
+        int q = nf < KINK_MAXF ? nf++ : KINK_MAXF - 1;
+        while (q > 0 && fd[q - 1] > d) {
+            fc[q] = fc[q - 1]; ft[q] = ft[q - 1]; fp[q] = fp[q - 1]; fd[q] = fd[q - 1];
+            memcpy(fw + 3 * q, fw + 3 * (q - 1), 3 * sizeof(double));
+            q--;
+        }
+        memcpy(fw + 3 * q, fx, sizeof fx);
+        fc[q] = pr.chart; ft[q] = pr.theta; fp[q] = pr.phi; fd[q] = d;
+    }
+    return nf;
+}
+
+/* phi, its gradient and a central-difference Hessian (h = 1e-6 rad) of the
+ * branch warm-started at foot (*cb, *tb, *pb), at A's (ca, t, p).
+ * Returns 0 if a projection failed or the foot jumped by more than jump
+ * (world length) between the samples (another branch). */
+static int kink_branch(const sh_pair_body *A, const sh_pair_body *B, int ca, double t, double p, int *cb,
+                       double *tb, double *pb, double jump, double *f, double g[2], double H[4], sh_pair_ws *w)
+{
+    double gn, gp[2], gm[2], fd;
+    wpt f0, f1;
+    if (!nest_eval(A, B, ca, t, p, cb, tb, pb, f, g, &gn, w)) return 0;
+    sh_pair_eval_world(B, *cb, *tb, *pb, 0, &f0, w->ew);
+    const double h = 1e-6;
+    for (int k = 0; k < 2; k++) {
+        int c2 = *cb;
+        double t2 = *tb, p2 = *pb;
+        if (!nest_eval(A, B, ca, t + (k ? 0 : h), p + (k ? h : 0), &c2, &t2, &p2, &fd, gp, &gn, w)) return 0;
+        sh_pair_eval_world(B, c2, t2, p2, 0, &f1, w->ew);
+        if (v3dist(f0.x, f1.x) > jump) return 0;
+        c2 = *cb; t2 = *tb; p2 = *pb;
+        if (!nest_eval(A, B, ca, t - (k ? 0 : h), p - (k ? h : 0), &c2, &t2, &p2, &fd, gm, &gn, w)) return 0;
+        sh_pair_eval_world(B, c2, t2, p2, 0, &f1, w->ew);
+        if (v3dist(f0.x, f1.x) > jump) return 0;
+        H[2 * k] = (gp[0] - gm[0]) / (2 * h);
+        H[2 * k + 1] = (gp[1] - gm[1]) / (2 * h);
+    }
+    double off = 0.5 * (H[1] + H[2]);
+    H[1] = H[2] = off;
+    return 1;
+}
+
+/* contact of A's point (ca, t, p) against B's foot (cb, tb, pb), normal
+ * B's outward normal there (a kink contact: feature 1) */
+static void kink_contact(const sh_pair_body *A, const sh_pair_body *B, int ca, double t, double p, int cb, double tb,
+                         double pb, int iters, double res, sh_pair_contact *c, sh_pair_ws *w)
+{
+    wpt a, b;
+    sh_pair_eval_world(A, ca, t, p, 0, &a, w->ew);
+    sh_pair_eval_world(B, cb, tb, pb, 1, &b, w->ew);   /* order 1: the normal */
+    double ab[3], x[3];
+    for (int k = 0; k < 3; k++) {
+        c->a[k] = a.x[k];
+        c->b[k] = b.x[k];
+        c->n[k] = b.n[k];
+        c->mid[k] = 0.5 * (a.x[k] + b.x[k]);
+        ab[k] = a.x[k] - b.x[k];
+    }
+    c->gap = v3dot(ab, c->n);
+    c->ta = t; c->pa = p; c->tb = tb; c->pb = pb;
+    c->chart_a = ca; c->chart_b = cb;
+    c->feature = 1;
+    c->iter = iters;
+    v3cross(ab, b.n, x);
+    c->grad = fmax(v3norm(x), res);
+    c->converged = 1;
+}
+
+/* From nested_min's stalled iterate s (A's parameters, phi = s->f < 0):
+ * the deepest point where two of B's branches meet.  Returns 1 with the
+ * two contacts (one per foot) in c[0], c[1]; 2 with one contact in c[0]
+ * when the descent of the nearest branch ends at its smooth minimum (a
+ * common-normal deepest point); 0 if there is no such point
+ * (no second foot, lam leaving (0, 1): a smooth minimum, no convergence in
+ * 30 iterations, a nearer third foot at the solution, or the point not a
+ * minimum along the kink curve). */
+__attribute__((cold, noinline)) static int kink_min(const sh_pair_body *A, const sh_pair_body *B, const nstate *s, sh_pair_contact c[2],
+                    sh_pair_ws *w)
+{
+    double size = fmax(A->radius, B->radius);
+    int ca = s->ca, fc[KINK_MAXF];
+    double t = s->u[0], p = s->u[1], ft[KINK_MAXF], fp[KINK_MAXF], fd[KINK_MAXF];
+    sh_pair_param_norm(&ca, &t, &p);
+    wpt a;
+    sh_pair_eval_world(A, ca, t, p, 0, &a, w->ew);
+    double depth = fabs(s->f);
+    /* the stalled iterate may lie past the kink on its branch: any foot
+     * within its distance + 10 % counts */
+    int nf = kink_feet(B, a.x, 1.1 * depth + 1e-9 * size, fc, ft, fp, fd, w);
+    if (nf < 1)
+        return 0;
+    /* Phase 1: descend the nearest foot's branch (the true phi), checking
+     * at each accepted step that no other foot has come nearer; the first
+     * that has is the kink's second branch.  nested_min's own foot is no
+     * start: it tracks its branch past the kink, to near B's focal surface
+     * where that branch degenerates (its projection jumps). */
+    int cb1 = fc[0], cb2 = 0;
+    double tb1 = ft[0], pb1 = fp[0], tb2 = 0, pb2 = 0, sep = 0, delta = 0.05;
+    int found2 = 0;
+    for (int ph = 0; ph < 40 && !found2; ph++) {
+        double f1, g1[2], H1[4], dstep[2], lamr = 0;
+        if (!kink_branch(A, B, ca, t, p, &cb1, &tb1, &pb1, 0.01 * size, &f1, g1, H1, w))
+            return 0;
+        while (!sh_pair_chol_solve(2, H1, lamr, g1, dstep)) {
+            lamr = lamr ? 10 * lamr : 1e-6 * (fabs(H1[0]) + fabs(H1[3]) + 1e-300);
+            if (lamr > 1e30) return 0;
+        }
+        double sn = fmax(fabs(dstep[0]), fabs(dstep[1]));
+        if (!(sn > 1e-12)) {
+            /* a smooth minimum of the nearest branch: a deepest point that
+             * is a common-normal pair after all (polished, type-checked) */
+            nstate s4;
+            memset(&s4, 0, sizeof s4);
+            s4.ca = ca; s4.cb = cb1;
+            s4.u[0] = t; s4.u[1] = p; s4.u[2] = tb1; s4.u[3] = pb1;
+            nstate_eval(A, B, &s4, w->ew);
+            fill_contact(&s4, ph, 1, &c[0]);
+            return c[0].converged && c[0].gap < 0 && is_contact(A, B, &s4, c[0].gap, w->ew) ? 2 : 0;
+        }
+        int moved = 0;
+        for (int ls = 0; ls < 20 && !moved; ls++) {
+            double sc = sn > delta ? delta / sn : 1.0;
+            int ca3 = ca, cb3 = cb1;
+            double t3 = t + sc * dstep[0], p3 = p + sc * dstep[1], tb3 = tb1, pb3 = pb1, f3, g3[2], gn3;
+            sh_pair_param_norm(&ca3, &t3, &p3);
+            if (!nest_eval(A, B, ca3, t3, p3, &cb3, &tb3, &pb3, &f3, g3, &gn3, w) || !(f3 < f1)) {
+                delta = 0.25 * fmin(delta, sc * sn);
+                if (delta < 1e-14) return 0;
+                continue;
+            }
+            moved = 1;
+            ca = ca3; t = t3; p = p3; cb1 = cb3; tb1 = tb3; pb1 = pb3;
+            if (sc == 1.0) delta = fmin(0.2, fmax(delta, 4 * sn));
+            sh_pair_eval_world(A, ca, t, p, 0, &a, w->ew);
+            wpt e1, e2;
+            sh_pair_eval_world(B, cb1, tb1, pb1, 0, &e1, w->ew);
+            nf = kink_feet(B, a.x, fabs(f3), fc, ft, fp, fd, w);
+            for (int q = 0; q < nf && !found2; q++) {
+                sh_pair_eval_world(B, fc[q], ft[q], fp[q], 0, &e2, w->ew);
+                if (fd[q] < fabs(f3) - 1e-12 * size && v3dist(e1.x, e2.x) > 1e-6 * size) {
+                    cb2 = fc[q]; tb2 = ft[q]; pb2 = fp[q];
+                    sep = v3dist(e1.x, e2.x);
+                    found2 = 1;
+                }
+            }
+        }
+        if (!moved)
+            return 0;
+    }
+    if (!found2)
+        return 0;
+    double jump = 0.25 * sep, lam = -1, res = INFINITY;
+    int it, conv = 0;
+    for (it = 1; it <= 30; it++) {
+        double f1, f2, g1[2], g2[2], H1[4], H2[4];
+        if (!kink_branch(A, B, ca, t, p, &cb1, &tb1, &pb1, jump, &f1, g1, H1, w) ||
+            !kink_branch(A, B, ca, t, p, &cb2, &tb2, &pb2, jump, &f2, g2, H2, w))
+            return 0;
+        double d[2] = {g1[0] - g2[0], g1[1] - g2[1]}, dd = d[0] * d[0] + d[1] * d[1];
+        if (!(dd > 0))
+            return 0;
+        if (lam < 0) /* least-squares weight of the first gradients */
+            lam = fmin(1.0, fmax(0.0, -(g2[0] * d[0] + g2[1] * d[1]) / dd));
+        double F[3] = {lam * g1[0] + (1 - lam) * g2[0], lam * g1[1] + (1 - lam) * g2[1], f1 - f2};
+        /* residual in length units: the stationarity part through A's metric */
+        wpt ap;
+        sh_pair_eval_world(A, ca, t, p, 1, &ap, w->ew);
+        double E = v3dot(ap.xt, ap.xt), Fm = v3dot(ap.xt, ap.xp), G = v3dot(ap.xp, ap.xp), det = E * G - Fm * Fm;
+        if (!(det > 0))
+            return 0;
+        double rs = sqrt(fmax(0.0, (G * F[0] * F[0] - 2 * Fm * F[0] * F[1] + E * F[1] * F[1]) / det));
+        res = fmax(rs, fabs(F[2]));
+        double J[9] = {lam * H1[0] + (1 - lam) * H2[0], lam * H1[1] + (1 - lam) * H2[1], d[0],
+                       lam * H1[2] + (1 - lam) * H2[2], lam * H1[3] + (1 - lam) * H2[3], d[1],
+                       d[0], d[1], 0};
+        double x[3];
+        if (res <= 1e-11 * size) {
+            /* a minimum along the kink curve: the Lagrangian's Hessian is
+             * not negative along its tangent (perpendicular to d) */
+            double v[2] = {-d[1], d[0]};
+            double q = v[0] * (J[0] * v[0] + J[1] * v[1]) + v[1] * (J[3] * v[0] + J[4] * v[1]);
+            double sc = (fabs(J[0]) + fabs(J[4])) * dd;
+            conv = lam > 0 && lam < 1 && q > -1e-8 * sc;
+            break;
+        }
+        if (!sh_pair_lu_solve(3, J, F, x))
+            return 0;
+        /* trust region on A's parameters: 0.05 rad */
+        double sn = fmax(fabs(x[0]), fabs(x[1])), sc = sn > 0.05 ? 0.05 / sn : 1.0;
+        t += sc * x[0];
+        p += sc * x[1];
+        lam += sc * x[2];
+        if (!(lam > -0.5 && lam < 1.5))
+            return 0; /* the minimum is a smooth point of one branch */
+        sh_pair_param_norm(&ca, &t, &p);
+    }
+    if (!conv)
+        return 0;
+    /* the two branches are B's nearest feet at the solution */
+    sh_pair_eval_world(A, ca, t, p, 0, &a, w->ew);
+    double f1 = 0;
+    {
+        double g[2], gn;
+        int c1 = cb1;
+        double t1 = tb1, p1 = pb1;
+        if (!nest_eval(A, B, ca, t, p, &c1, &t1, &p1, &f1, g, &gn, w)) return 0;
+    }
+    if (!(f1 < 0))
+        return 0;
+    nf = kink_feet(B, a.x, fabs(f1) + 1e-6 * size, fc, ft, fp, fd, w);
+    for (int q = 0; q < nf; q++)
+        if (fd[q] < fabs(f1) - 1e-10 * size)
+            return 0;
+    kink_contact(A, B, ca, t, p, cb1, tb1, pb1, it, res, &c[0], w);
+    kink_contact(A, B, ca, t, p, cb2, tb2, pb2, it, res, &c[1], w);
     return 1;
 }
 
@@ -1411,8 +1687,21 @@ static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const n
     nstate s3 = *s0;
     int it3 = 0, conv;
     double size = fmax(A->radius, B->radius);
-    if (!nested_min(A, B, &s3, 60, 1e-11 * size, &it3, w))
-        return 0;
+    if (!nested_min(A, B, &s3, 60, 1e-11 * size, &it3, w)) {
+        /* stalled inside B: the deepest point may sit on B's medial axis */
+        sh_pair_contact kc[2];
+        int r = s3.f < 0 ? kink_min(A, B, &s3, kc, w) : 0;
+        if (!r)
+            return 0;
+        kc[0].iter += it + it3;
+        *c = kc[0];
+        if (r == 1) {
+            kc[1].iter += it + it3;
+            w->kink2 = kc[1];
+            w->has_kink2 = 1;
+        }
+        return 1;
+    }
     nstate s4 = s3;
     int it4 = newton5(A, B, &s4, o, &conv, w->ew);
     fill_contact(&s4, it + it3 + it4, conv, c);
@@ -1474,6 +1763,8 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
                         double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     solve_seed1(A, B, s0, val, tnear, o, c, w);
+    if (c->converged && c->feature == 1)
+        return; /* a kink (kink_min), no critical point by construction */
     /* A contact must be a local minimum over A of the signed distance phi
      * to B, so grad phi = 0 there.  Near touching, the common-normal
      * system also has degenerate roots where the surfaces cross (gap ~ 0,
@@ -1498,13 +1789,92 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         c->converged = 0;
 }
 
+/* clears c->converged when c penetrates (gap < 0) but a point lies
+ * outside the other body (radial inside test, one solve each) */
+static void pen_check(const sh_pair_body *A, const sh_pair_body *B, sh_pair_contact *c, sh_pair_ws *w)
+{
+    if (!(c->converged && c->gap < 0))
+        return;
+    double xa[3], xb[3];
+    world_to_body(B, c->a, xa);
+    world_to_body(A, c->b, xb);
+    if (sh_proj_inside_radial(B->shape, NULL, xa, w->pw) > 0 || sh_proj_inside_radial(A->shape, NULL, xb, w->pw) > 0)
+        c->converged = 0;
+}
+
+/* A deep penetrating common-normal pair (depth > tnear / 4) is a deepest
+ * point only if its foot b is a's nearest point of B: with the depth
+ * comparable to B's local thickness the Newtons can end on a farther foot
+ * (bench_pair_check --max-overlap 0.15, seed 4242 pair 464: gap -0.1416,
+ * a's true depth 0.1363).  B's feet within the depth (kink_feet; a few
+ * vertices for shallow depths, ~100 at 0.14); if one is nearer, the
+ * contact is replaced by kink_min's result from a (the true deepest point
+ * next to it: a kink, or the nearest branch's smooth minimum), or dropped.
+ * Simulator overlaps (< 0.4 % r_min) lie far below tnear / 4. */
+__attribute__((cold, noinline)) static void deep_check(const sh_pair_body *A, const sh_pair_body *B,
+                                                       sh_pair_contact *c, sh_pair_ws *w)
+{
+    double size = fmax(A->radius, B->radius), depth = -c->gap;
+    int fc[KINK_MAXF];
+    double ft[KINK_MAXF], fp[KINK_MAXF], fd[KINK_MAXF];
+    int nf = kink_feet(B, c->a, depth, fc, ft, fp, fd, w);
+    if (!(nf > 0 && fd[0] < depth - 1e-10 * size))
+        return;
+    nstate s;
+    memset(&s, 0, sizeof s);
+    s.ca = c->chart_a;
+    s.u[0] = c->ta;
+    s.u[1] = c->pa;
+    s.f = -fd[0];
+    sh_pair_contact kc[2];
+    int r = kink_min(A, B, &s, kc, w), iters = c->iter;
+    if (!r) {
+        c->converged = 0;
+        return;
+    }
+    *c = kc[0];
+    c->iter += iters;
+    if (r == 1) {
+        w->kink2 = kc[1];
+        w->kink2.iter += iters;
+        w->has_kink2 = 1;
+    }
+}
+
 /* Every seed's Newton runs, then the certificate: the only way a contact
  * leaves the seed solver */
 static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
+    w->has_kink2 = 0;
     solve_seed2(A, B, s0, val, tnear, o, c, w);
     cert_check(A, B, c);
+    /* a penetrating common-normal pair must have each point inside the
+     * other body: a run that wandered can end on a pair of opposite faces
+     * (a on A's far side, outside B) whose second-order type looks like a
+     * deepest point (gap -1.63 for grains 0.0047 apart, found by
+     * sh_pair_closest's both-sides search in bench_pair_check's placement) */
+    if (c->feature == 0)
+        pen_check(A, B, c, w);
+    if (c->converged && c->feature == 0 && -c->gap > 0.25 * tnear)
+        deep_check(A, B, c, w);
+    if (w->has_kink2) {
+        cert_check(A, B, &w->kink2);
+        if (!c->converged || !w->kink2.converged)
+            w->has_kink2 = 0;
+    }
+}
+
+/* adds c to res (at most MAXRES) unless it duplicates one; returns 1 if added */
+static int add_result(sh_pair_contact *res, int *nres, const sh_pair_contact *c, double dtol)
+{
+    for (int r = 0; r < *nres; r++)
+        if (same_contact(c, &res[r], dtol))
+            return 0;
+    if (*nres >= MAXRES)
+        return 0;
+    res[(*nres)++] = *c;
+    return 1;
 }
 
 int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
@@ -1573,14 +1943,9 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
             }
             sh_pair_contact c;
             solve_seed(A, B, &s, sd[k].val, tnear, o, &c, w);
-            int dup = 0;
-            for (int r = 0; r < nres && !dup; r++)
-                if (same_contact(&c, &res[r], dtol))
-                    dup = 1;
-            if (dup)
-                continue;
-            res[nres++] = c;
-            if (c.gap < 0 && c.converged)
+            if (add_result(res, &nres, &c, dtol) && c.gap < 0 && c.converged)
+                noverlap++;
+            if (w->has_kink2 && add_result(res, &nres, &w->kink2, dtol))
                 noverlap++;
         }
     }
@@ -1614,16 +1979,17 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
         sh_pair_contact c;
         w->warm_runs++;
         solve_seed(A, B, &s, val, tnear, o, &c, w);
-        int dup = 0;
-        for (int r = 0; r < nres && !dup; r++)
-            if (same_contact(&c, &res[r], dtol))
-                dup = 1;
-        if (dup || !c.converged)
+        if (!c.converged)
             continue;
-        res[nres++] = c;
-        if (c.gap < o->d_contact)
-            w->warm_found++;
-        if (c.gap < 0)
+        int kink2 = w->has_kink2;
+        sh_pair_contact c2 = w->kink2;
+        if (add_result(res, &nres, &c, dtol)) {
+            if (c.gap < o->d_contact)
+                w->warm_found++;
+            if (c.gap < 0)
+                noverlap++;
+        }
+        if (kink2 && add_result(res, &nres, &c2, dtol))
             noverlap++;
     }
     /* keep converged contacts below d_contact; drop intersection-curve
@@ -1699,7 +2065,8 @@ int sh_pair_contacts_cached(const sh_pair_body *A, const sh_pair_body *B,
             s.u[3] = c.pb;
             /* the stored gap decides the system as in the full search */
             solve_seed(A, B, &s, c.gap, tnear, o, &c, w);
-            if (!c.converged) {
+            /* a kink yields two contacts per solve: the full search keeps both */
+            if (!c.converged || c.feature == 1 || w->has_kink2) {
                 full = 1;
                 break;
             }
@@ -1966,6 +2333,7 @@ int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
             vertex_param(vb, &s.u[2], &s.u[3]);
             int conv, it = newton4(A, B, 0, &s, o, &conv, w->ew);
             fill_contact(&s, it, conv, &c);
+            pen_check(A, B, &c, w);
         }
         if (!have || c.gap < best.gap) {
             best = c;
@@ -1980,6 +2348,12 @@ int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
         if (o2.d_contact < 0)
             o2.d_contact = 0;
         o2.d_contact += 1e-9 * fmax(A->radius, B->radius);
+        /* touching or crossing (a coarse run ending on the intersection
+         * curve, |gap| ~ 0): a penetration hides next to it, and one side's
+         * seeds can miss it (bench_pair_check seed 31337, pair 201: a 5.0e-4
+         * overlap reported as gap -6e-17); seed from both bodies */
+        if (best.converged && fabs(best.gap) <= 1e-9 * fmax(A->radius, B->radius))
+            o2.both_sides = 1;
         sh_pair_contact cs[8];
         int n2 = 0;
         sh_pair_contacts(A, B, &o2, 8, cs, &n2, w, NULL);

@@ -72,6 +72,8 @@ struct sh_pair_ws {
     int cia[CNV], cib[CNV], cnb[CNV], cslot[CNV];
     double qsx[4 * NBLK];   /* selected Q blocks' spheres: x, y, z, r rows */
     unsigned char qmask[NBLK];
+    sh_pair_contact kink2;  /* solve_seed: the second foot of a kink contact */
+    int has_kink2;
     int warm_runs, warm_found;  /* last sh_pair_contacts call: Newton runs
                                    from warm seeds, new contacts they found */
 };

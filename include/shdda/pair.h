@@ -135,7 +135,11 @@ typedef struct sh_pair_contact {
                            wall point's in-plane coordinates) */
     int chart_a, chart_b;
     int feature;        /* walls: 0 face, 1 + k edge k, -1 - k vertex k;
-                           pairs: 0 */
+                           pairs: 0 a common-normal pair; 1 a kink: the
+                           deepest point a of A inside B lies on B's medial
+                           axis, equidistant to two feet of B, and is
+                           reported once per foot (b that foot, n B's
+                           outward normal there, gap = -depth) */
     int iter;           /* solver iterations (alternating projections:
                            outer iterations) */
     int converged;      /* 1 if the stop rule was met and the pair passed the
@@ -156,8 +160,9 @@ void sh_pair_ws_free(sh_pair_ws *w);   /* NULL is safe */
 void sh_pair_ws_warm_stats(const sh_pair_ws *w, int *runs, int *found);
 
 /* All contacts of A and B with gap < o->d_contact: every local minimum of
- * the distance (and every penetrating common-normal pair) is its own
- * contact, de-duplicated.  Writes at most max_contacts (smallest gaps first)
+ * the distance (and every penetrating common-normal pair, and every deep
+ * penetration's deepest point where it lies on B's medial axis: feature 1,
+ * two contacts) is its own contact, de-duplicated.  Writes at most max_contacts (smallest gaps first)
  * to out, the number found (may exceed max_contacts) to *n.  No contact
  * (n = 0) when the EOB grown by d_contact does not exist.
  * Returns SH_OK, SH_EUSAGE for bad arguments/options. */

@@ -113,9 +113,14 @@ static void test_pairs_vs_bruteforce(void)
     CHECK(st.nstatus == 0, "%d sh_pair_contacts calls not SH_OK", st.nstatus);
     CHECK(st.emax_contact <= gap_tol && st.ncontact_tol == 0,
           "contact gap error %.3g (%d contacts above %g x size)", st.emax_contact, st.ncontact_tol, gap_tol);
-    /* no contact deeper than the reference's deepest, none penetrating
-     * when the reference is separated */
-    CHECK(st.nfalse == 0, "%d api contacts below the reference minimum", st.nfalse);
+    /* no contact deeper than its point lies in B (exact signed distance),
+     * none penetrating when the reference is separated; every overlap the
+     * reference sees (its deepest point, kink or not) reported, and the
+     * api's deepest no shallower than the reference's (an upper bound:
+     * exact signed distances of A's points) */
+    CHECK(st.nfalse == 0, "%d false api contacts", st.nfalse);
+    CHECK(st.nover_miss == 0, "%d overlaps not reported", st.nover_miss);
+    CHECK(st.emax_depth <= gap_tol, "api deepest above the reference's by %.3g", st.emax_depth);
     CHECK(st.nunconv == 0, "%d unconverged contacts reported", st.nunconv);
     /* Known limitation (docs/CONTACT-PAIRS.md): a shallow secondary minimum
      * whose basin is narrower than a vertex cell may have neither a
@@ -685,6 +690,155 @@ static void test_stalled_run(void)
     pref_free_grain(&gb);
 }
 
+/* A deep overlap whose deepest point is a kink: bench_pair_check (seed 99,
+ * pair 805) placed grains 20013 and 20088 8.8 % into each other, and
+ * sh_pair_contacts reported only a separated minimum elsewhere (gap
+ * 3.5e-3), sh_pair_closest a surface crossing (gap 0).  The deepest point of
+ * A in B lies on B's medial axis, equidistant to two feet of B (normals 24
+ * degrees apart): phi there is the max of two smooth branches, no critical
+ * point.  Pose recorded at that commit (decimal, 17 digits: exact).
+ * Reference: pref_reference's dmin (grid minimum of the exact signed
+ * distance, then a derivative-free zoom of it; an upper bound of the true
+ * minimum since it is phi of an actual point of A).  Tolerances: the api's
+ * kink solve converges quadratically (residual 1e-14); the zoom reference
+ * sits 4.5e-11 above it (window searches along the kink's V-shaped valley
+ * stall short of its minimum; a single shrinking window: 4.3e-10), so the
+ * deepest gap must lie in [dmin - 1e-9, dmin + 1e-9]; each contact's
+ * gap must equal the exact signed distance of its point to B (global
+ * projection) to 1e-12 (both are projections converged to 1e-13). */
+static void test_deep_kink(void)
+{
+    const pref_grain *ga = &G[1], *gb = &G[3];   /* 20013, 20088 */
+    sh_pose pa = {.scale = 0.0080162253123583459,
+                  .pos = {0, 0, 0},
+                  .q = {0.39725080467587198, -0.67957151028662754, 0.46039417448476733, -0.41037978104630585}};
+    sh_pose pb = {.scale = 0.004925466266790246,
+                  .pos = {0.014537147732477464, -0.19325435779724406, -0.92716004897576954},
+                  .q = {-0.81928467959930817, 0.27148064163445335, -0.45440781009879544, 0.22041873131116038}};
+    sh_pair_body A, B;
+    sh_status st;
+    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
+    CHECK(ok, "poses");
+    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
+    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    pref_ctx rc;
+    rc.ew = sh_eval_ws_alloc(N);
+    rc.pw = sh_proj_ws_alloc(N);
+    if (ok && w && rc.ew && rc.pw) {
+        sh_proj_opts_default(&rc.po);
+        rc.A = ga;
+        rc.B = gb;
+        rc.pa = A.pose;
+        rc.pb = B.pose;
+        sh_quat_to_mat(rc.pa.q, rc.Ra);
+        sh_quat_to_mat(rc.pb.q, rc.Rb);
+        pref_res rr;
+        pref_reference(&rc, B.box, 0.05, &rr);
+        /* the case is what it claims: a deep overlap, no smooth minimum there */
+        CHECK(rr.dmin < -0.08 && rr.gmin > 0, "reference deepest %.6g, smooth minimum %.6g", rr.dmin, rr.gmin);
+        for (int both = 0; both < 2; both++) {
+            sh_pair_opts o;
+            sh_pair_opts_default(&o, 1.0);
+            o.d_contact = 0.02;
+            o.both_sides = both;
+            sh_pair_contact cs[16];
+            int n = 0, nk = 0, bad = 0;
+            CHECK(sh_pair_contacts(&A, &B, &o, 16, cs, &n, w, &st) == SH_OK, "sh_pair_contacts");
+            double deepest = INFINITY;
+            for (int q = 0; q < n && q < 16; q++) {
+                deepest = fmin(deepest, cs[q].gap);
+                if (cs[q].feature == 1) nk++;
+                double phi = pref_phi_eval(&rc, cs[q].chart_a, cs[q].ta, cs[q].pa, (double[3]){0}, NULL, NULL);
+                if (!(fabs(phi - cs[q].gap) <= 1e-12) || !cs[q].converged || !(cs[q].grad <= 1e-8)) bad++;
+            }
+            CHECK(n >= 2 && nk == 2, "both_sides %d: %d contacts, %d at the kink (want its 2 feet)", both, n, nk);
+            CHECK(deepest >= rr.dmin - 1e-9 && deepest <= rr.dmin + 1e-9, "both_sides %d: deepest %.15g vs reference %.15g",
+                  both, deepest, rr.dmin);
+            CHECK(!bad, "both_sides %d: %d contacts whose gap is not their point's signed distance (or unconverged)", both,
+                  bad);
+            if (n >= 2 && nk == 2) {
+                /* one point of A, two distinct feet of B at the same distance */
+                CHECK(pref_d2(cs[0].a, cs[1].a) < 1e-24 && pref_d2(cs[0].b, cs[1].b) > 1e-4 &&
+                          fabs(cs[0].gap - cs[1].gap) < 1e-12,
+                      "kink contacts: a apart %.3g, b apart %.3g, gaps %.15g %.15g", sqrt(pref_d2(cs[0].a, cs[1].a)),
+                      sqrt(pref_d2(cs[0].b, cs[1].b)), cs[0].gap, cs[1].gap);
+            }
+        }
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, 1.0);
+        sh_pair_contact c;
+        int found = 0;
+        sh_pair_closest(&A, &B, 0.5, &o, &c, &found, w, &st);
+        CHECK(found && fabs(c.gap - rr.dmin) <= 1e-9, "closest: found %d gap %.15g vs reference %.15g", found, c.gap,
+              rr.dmin);
+    }
+    sh_eval_ws_free(rc.ew);
+    sh_proj_ws_free(rc.pw);
+    sh_pair_ws_free(w);
+}
+
+/* A false deep overlap: grains 20088 and 20001 0.0047 apart (an
+ * intermediate pose of bench_pair_check's placement, seed 31337 pair 163).
+ * With a large search distance and seeds from both bodies a Newton run
+ * wandered to a pair of opposite faces (a on A's far side, outside B) whose
+ * second-order type mimics a deepest point, and sh_pair_contacts reported a
+ * converged contact of gap -1.63.  Every contact's gap must equal the signed
+ * distance of its point to B (exact global projection) to 1e-9 (both
+ * converge to 1e-13; 1e-9 is the issue's distance bar), and the closest
+ * gap is the true 0.0047214314. */
+static void test_false_deep(void)
+{
+    const pref_grain *ga = &G[3], *gb = &G[0];   /* 20088, 20001 */
+    sh_pose pa = {.scale = 0.004925466266790246,
+                  .pos = {0, 0, 0},
+                  .q = {0.47423886600865561, 0.49961638374687078, 0.43414711092124153, -0.58051464506699846}};
+    sh_pose pb = {.scale = 0.0047419373425354842,
+                  .pos = {-0.75324237925282567, -0.60044437204735379, -0.042150376368530411},
+                  .q = {0.83100892351003075, -0.21136599224379418, -0.42944667803197722, -0.28341513208859431}};
+    sh_pair_body A, B;
+    sh_status st;
+    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
+    CHECK(ok, "poses");
+    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
+    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    pref_ctx rc;
+    rc.ew = sh_eval_ws_alloc(N);
+    rc.pw = sh_proj_ws_alloc(N);
+    if (ok && w && rc.ew && rc.pw) {
+        sh_proj_opts_default(&rc.po);
+        rc.A = ga;
+        rc.B = gb;
+        rc.pa = A.pose;
+        rc.pb = B.pose;
+        sh_quat_to_mat(rc.pa.q, rc.Ra);
+        sh_quat_to_mat(rc.pb.q, rc.Rb);
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, 1.0);
+        o.d_contact = 2.0;
+        o.both_sides = 1;
+        sh_pair_contact cs[32];
+        int n = 0, bad = 0;
+        CHECK(sh_pair_contacts(&A, &B, &o, 32, cs, &n, w, &st) == SH_OK, "sh_pair_contacts");
+        for (int q = 0; q < n && q < 32; q++) {
+            double phi = pref_phi_eval(&rc, cs[q].chart_a, cs[q].ta, cs[q].pa, (double[3]){0}, NULL, NULL);
+            if (!(fabs(phi - cs[q].gap) <= 1e-9)) {
+                bad++;
+                printf("#   contact %d: gap %.9g but its point's signed distance is %.9g\n", q, cs[q].gap, phi);
+            }
+        }
+        CHECK(n > 0 && !bad, "%d contacts, %d whose gap is not their point's signed distance", n, bad);
+        sh_pair_opts_default(&o, 1.0);
+        sh_pair_contact c;
+        int found = 0;
+        sh_pair_closest(&A, &B, 2.0, &o, &c, &found, w, &st);
+        CHECK(found && fabs(c.gap - 0.00472143144619) < 1e-12, "closest: found %d gap %.15g (want 0.00472143144619)", found,
+              c.gap);
+    }
+    sh_eval_ws_free(rc.ew);
+    sh_proj_ws_free(rc.pw);
+    sh_pair_ws_free(w);
+}
+
 int main(void)
 {
     sh_init();
@@ -710,6 +864,8 @@ int main(void)
     RUN(test_mixed_degrees);
     RUN(test_warm_seeds);
     RUN(test_stalled_run);
+    RUN(test_deep_kink);
+    RUN(test_false_deep);
     for (int i = 0; i < ngrain; i++)
         pref_free_grain(&G[i]);
     gsl_rng_free(rng);
