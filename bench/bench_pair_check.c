@@ -98,7 +98,10 @@ int main(int argc, char **argv)
     printf("|---|---|---|---|---|---|---|---|\n");
     for (int c = 0; c < PREF_NCLASS; c++) {
         const pref_class_stats *cl = &st.cls[c];
-        printf("| %s | %d | %d | %d | %d | %d |", pref_class_name[c], cl->pairs, cl->nref, cl->napi, cl->nmiss,
+        char lab[64];
+        if (c == PREF_NCLASS - 1)
+            snprintf(lab, sizeof lab, "overlap 1e-4 .. %g", po.max_overlap);
+        printf("| %s | %d | %d | %d | %d | %d |", c == PREF_NCLASS - 1 ? lab : pref_class_name[c], cl->pairs, cl->nref, cl->napi, cl->nmiss,
                cl->nfalse);
         print_err(cl->emax_closest, cl->pairs > 0);
         print_err(cl->emax_contact, cl->nref > cl->nmiss);
