@@ -466,12 +466,16 @@ static inline void block_scan(const sh_proj_index *ix, int b, const double p[3],
 {
     const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV;
     const int *id = ix->bvid + BV * b;
-    double d2[BV];
-#pragma omp simd
+    double d2[BV], mn = INFINITY;
+#pragma omp simd reduction(min : mn)
     for (int q = 0; q < BV; q++) {
         double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2];
         d2[q] = dx * dx + dy * dy + dz * dz;
+        mn = d2[q] < mn ? d2[q] : mn;
     }
+    /* no vertex closer than (or as close as) the best: nothing to update */
+    if (mn > *bd)
+        return;
     for (int q = 0; q < BV; q++)
         if (d2[q] < *bd || (d2[q] == *bd && id[q] < *best)) {
             *bd = d2[q];
