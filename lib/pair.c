@@ -914,7 +914,13 @@ static int seed_cmp(const void *a, const void *b)
 static int contact_cmp(const void *a, const void *b)
 {
     const sh_pair_contact *x = a, *y = b;
-    return (x->gap > y->gap) - (x->gap < y->gap);
+    if (x->gap != y->gap)
+        return (x->gap > y->gap) - (x->gap < y->gap);
+    /* a total order: a kink's two contacts can have equal gaps */
+    for (int k = 0; k < 3; k++)
+        if (x->b[k] != y->b[k])
+            return (x->b[k] > y->b[k]) - (x->b[k] < y->b[k]);
+    return 0;
 }
 
 /* Nearest vertex of Q's block b to the Q-frame point x if closer than
