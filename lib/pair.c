@@ -811,6 +811,9 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
 
 static void fill_contact(const nstate *s, int iters, int conv, sh_pair_contact *c)
 {
+    /* every byte defined (the padding too): equal contacts compare equal
+     * bytewise at any thread count */
+    memset(c, 0, sizeof *c);
     memcpy(c->a, s->A.x, sizeof c->a);
     memcpy(c->b, s->B.x, sizeof c->b);
     double n[3];
@@ -1514,6 +1517,7 @@ static void kink_contact(const sh_pair_body *A, const sh_pair_body *B, int ca, d
                          double pb, int iters, double res, sh_pair_contact *c, sh_pair_ws *w)
 {
     wpt a, b;
+    memset(c, 0, sizeof *c);
     sh_pair_eval_world(A, ca, t, p, 0, &a, w->ew);
     sh_pair_eval_world(B, cb, tb, pb, 1, &b, w->ew);   /* order 1: the normal */
     double ab[3], x[3];
