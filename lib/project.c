@@ -749,6 +749,9 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
     double rv[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
     double f = 0.5 * dot(rv, rv);
     double trust = 0.25 * scale;        /* metric trust radius, length */
+    double tn_prev = INFINITY;          /* residual before the last accepted step */
+    int order1 = 0;                     /* sp holds order-1 data only */
+    int reeval = 0;                     /* order-2 evaluations after such a point */
     for (;;) {
         if (sin(t) < POLE_SIN) {       /* switch chart near a pole */
             double t2, p2;
@@ -757,6 +760,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             t = t2;
             ph = p2;
             sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            order1 = 0;
             for (int c = 0; c < 3; c++)
                 rv[c] = sp.x[c] - p[c];
             f = 0.5 * dot(rv, rv);
@@ -773,6 +777,11 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         }
         if (it >= o->max_iter)
             break;
+        if (order1) {   /* predicted converged, was not: the second derivatives */
+            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            order1 = 0;
+            reeval++;
+        }
         double H00 = E + dot(rv, sp.xtt), H01 = F + dot(rv, sp.xtp),
                H11 = G + dot(rv, sp.xpp);
         double d0, d1, pred;
@@ -822,7 +831,15 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         }
         double t2 = t + d0, p2 = ph + d1;
         canon(&t2, &p2);
-        sh_shape_eval(s, chart, t2, p2, 2, &tr, ev);
+        /* in the quadratic regime (residuals r_k with r_k / r_{k-1}^2 =
+         * K), a full Newton step predicted to land below the tolerance
+         * needs only first derivatives there (the convergence test and the
+         * foot's normal); if it has not converged after all, the second
+         * derivatives are evaluated before the next step.  Measured
+         * (callgrind, 2000 queries of the mix, tol 1e-10): 132.3M -> 129.5M
+         * instructions, the same answers; a tenth of the tolerance: 129.8M */
+        int o1 = pd && sl < trust && tn_prev < INFINITY && tn * (tn / tn_prev) * (tn / tn_prev) <= 1.0 * tol;
+        sh_shape_eval(s, chart, t2, p2, o1 ? 1 : 2, &tr, ev);
         it++;
         double r2[3] = {tr.x[0] - p[0], tr.x[1] - p[1], tr.x[2] - p[2]};
         double f2 = 0.5 * dot(r2, r2), ared = f - f2;
@@ -839,6 +856,8 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             t = t2;
             ph = p2;
             sp = tr;
+            order1 = o1;
+            tn_prev = tn;
             memcpy(rv, r2, sizeof rv);
             f = f2;
         } else {
@@ -853,7 +872,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
     r->theta = t;
     r->phi = ph;
     r->iter = it;
-    r->evals = it;
+    r->evals = it + reeval;
     r->starts = 1;
     r->converged = conv;
     if (abandoned) {
