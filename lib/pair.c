@@ -1851,6 +1851,37 @@ __attribute__((cold, noinline)) static void deep_check(const sh_pair_body *A, co
     }
 }
 
+/* A clearly penetrating seed (vertex estimate below -tnear) whose solvers
+ * all failed: descend the true signed distance from its point of A
+ * (kink_min: the nearest foot's branch, checked after every step, to its
+ * smooth minimum or to a kink).  With the depth comparable to B's local
+ * thickness the common-normal and nested solvers can run to farther feet
+ * and be rejected (overlaps to 15 %, seed 4242 pair 529: the deepest point,
+ * 0.1361, was lost that way).  dest: a (negative) depth estimate whose
+ * magnitude bounds the nearest foot's distance. */
+__attribute__((cold, noinline)) static void deep_seed(const sh_pair_body *A, const sh_pair_body *B,
+                                                      const nstate *s0, double dest, sh_pair_contact *c,
+                                                      sh_pair_ws *w)
+{
+    nstate s;
+    memset(&s, 0, sizeof s);
+    s.ca = s0->ca;
+    s.u[0] = s0->u[0];
+    s.u[1] = s0->u[1];
+    s.f = dest;
+    sh_pair_contact kc[2];
+    int r = kink_min(A, B, &s, kc, w), iters = c->iter;
+    if (!r)
+        return;
+    *c = kc[0];
+    c->iter += iters;
+    if (r == 1) {
+        w->kink2 = kc[1];
+        w->kink2.iter += iters;
+        w->has_kink2 = 1;
+    }
+}
+
 /* Every seed's Newton runs, then the certificate: the only way a contact
  * leaves the seed solver */
 static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0, double val,
@@ -1868,6 +1899,8 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
         pen_check(A, B, c, w);
     if (c->converged && c->feature == 0 && -c->gap > 0.25 * tnear)
         deep_check(A, B, c, w);
+    if (!c->converged && val < -tnear)
+        deep_seed(A, B, s0, val - tnear, c, w);
     if (w->has_kink2) {
         cert_check(A, B, &w->kink2);
         if (!c->converged || !w->kink2.converged)

@@ -839,6 +839,66 @@ static void test_false_deep(void)
     sh_pair_ws_free(w);
 }
 
+/* A 14 % overlap whose deepest point the seeds lost: grains 20013 and 20066
+ * (bench_pair_check --max-overlap 0.15, seed 4242 pair 529, pose recorded
+ * before the fix).  The seed next to the deepest point ran to a farther
+ * foot and was rejected, and only a kink 0.1336 deep was reported; the
+ * deepest point is a smooth minimum 0.1361 deep.  The api's deepest must be
+ * no shallower than the reference's (an upper bound of the true minimum: the
+ * exact signed distance of a point of A; 1e-9 is the issue's distance bar)
+ * and each contact's gap its point's exact signed distance to 1e-12 (both
+ * are projections converged to 1e-13). */
+static void test_deep_seed(void)
+{
+    const pref_grain *ga = &G[1], *gb = &G[2];   /* 20013, 20066 */
+    sh_pose pa = {.scale = 0.0080162253123583459,
+                  .pos = {0, 0, 0},
+                  .q = {0.39499131928613906, 0.78241145560022385, 0.27615576850631224, 0.39440101845053899}};
+    sh_pose pb = {.scale = 0.0039900773079294726,
+                  .pos = {0.63349054962238938, 0.74571472093370772, -0.41810943335234813},
+                  .q = {-0.093240375226498001, -0.89840944104870879, 0.27664002146858602, 0.32808079368355098}};
+    sh_pair_body A, B;
+    sh_status st;
+    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
+    CHECK(ok, "poses");
+    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
+    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    pref_ctx rc;
+    rc.ew = sh_eval_ws_alloc(N);
+    rc.pw = sh_proj_ws_alloc(N);
+    if (ok && w && rc.ew && rc.pw) {
+        sh_proj_opts_default(&rc.po);
+        rc.A = ga;
+        rc.B = gb;
+        rc.pa = A.pose;
+        rc.pb = B.pose;
+        sh_quat_to_mat(rc.pa.q, rc.Ra);
+        sh_quat_to_mat(rc.pb.q, rc.Rb);
+        pref_res rr;
+        pref_reference(&rc, B.box, 0.05, &rr);
+        CHECK(rr.dmin < -0.135, "reference deepest %.6g", rr.dmin);
+        sh_pair_opts o;
+        sh_pair_opts_default(&o, 1.0);
+        o.d_contact = 0.05;
+        o.max_pen = 0.16889;    /* 1.2 x the placement's target overlap, as the bench */
+        o.both_sides = 1;
+        sh_pair_contact cs[16];
+        int n = 0, bad = 0;
+        CHECK(sh_pair_contacts(&A, &B, &o, 16, cs, &n, w, &st) == SH_OK, "sh_pair_contacts");
+        double deepest = INFINITY;
+        for (int q = 0; q < n && q < 16; q++) {
+            deepest = fmin(deepest, cs[q].gap);
+            double phi = pref_phi_eval(&rc, cs[q].chart_a, cs[q].ta, cs[q].pa, (double[3]){0}, NULL, NULL);
+            if (!(fabs(phi - cs[q].gap) <= 1e-12) || !cs[q].converged) bad++;
+        }
+        CHECK(deepest <= rr.dmin + 1e-9, "%d contacts, deepest %.12g above the reference's %.12g", n, deepest, rr.dmin);
+        CHECK(!bad, "%d contacts whose gap is not their point's signed distance (or unconverged)", bad);
+    }
+    sh_eval_ws_free(rc.ew);
+    sh_proj_ws_free(rc.pw);
+    sh_pair_ws_free(w);
+}
+
 int main(void)
 {
     sh_init();
@@ -866,6 +926,7 @@ int main(void)
     RUN(test_stalled_run);
     RUN(test_deep_kink);
     RUN(test_false_deep);
+    RUN(test_deep_seed);
     for (int i = 0; i < ngrain; i++)
         pref_free_grain(&G[i]);
     gsl_rng_free(rng);
