@@ -193,6 +193,32 @@ fixture() { SH_TRAJ_FIXTURE_DIR=$PWD "$SH_BIN/../tests/test_traj" > /dev/null; }
          <(grep -v '^#' <<<"$output" | cut -f12 | sort -g | awk '{ printf "%.9g\n", $1 }')
 }
 
+@test "sh-contact A B: a deep overlap on B's medial axis is two feature-1 lines at one point" {
+    # grains 20013 and 20088 overlapping by 8.8 % (tests/unit/test_pair.c,
+    # test_deep_kink: the pose recorded from bench_pair_check seed 99 pair
+    # 805, degree-10 radial files); the deepest point of A lies equidistant
+    # to two feet of B: one line per foot, the same point a, feet apart, the
+    # same gap (the two feet's distances agree to 1e-15 there), and the gap
+    # the library's verified value -0.0883342814532 (its independent
+    # reference, a zoom of the exact signed distance, lies 4.5e-11 above;
+    # 1e-9 is the issue's distance bar)
+    "$SH_BIN/sh-fit" -q --from anm -N 10 "$SAMPLES/Ottawa-sand-anm-20013.dat" -o a.h5 --force
+    "$SH_BIN/sh-fit" -q --from anm -N 10 "$SAMPLES/Ottawa-sand-anm-20088.dat" -o b.h5 --force
+    run "$SH_BIN/sh-contact" a.h5 b.h5 \
+        --pose-a "0,0,0,0.39725080467587198,-0.67957151028662754,0.46039417448476733,-0.41037978104630585,0.0080162253123583459" \
+        --pose-b "0.014537147732477464,-0.19325435779724406,-0.92716004897576954,-0.81928467959930817,0.27148064163445335,-0.45440781009879544,0.22041873131116038,0.004925466266790246" \
+        --d-contact 0.02
+    assert_success
+    grep -v '^#' <<<"$output" | awk -F'\t' '$19 == 1' > kink.tsv
+    [ "$(wc -l < kink.tsv)" -eq 2 ]
+    awk -F'\t' '
+        function abs(x) { return x < 0 ? -x : x }
+        NR == 1 { for (i = 3; i <= 8; i++) v[i] = $i; g = $12; next }
+        { da = abs($3 - v[3]) + abs($4 - v[4]) + abs($5 - v[5]);
+          db = abs($6 - v[6]) + abs($7 - v[7]) + abs($8 - v[8]);
+          if (da > 1e-12 || db < 1e-3 || abs($12 - g) > 1e-12 || abs(g + 0.0883342814532) > 1e-9 || $21 != 1) exit 1 }' kink.tsv
+}
+
 @test "sh-contact SCENE: a packed scene has no overlap, same list at 1 and 2 threads" {
     grain
     "$SH_BIN/sh-pack" -q g.h5 --esd 1 --box 5,5,5 -n 30 --seed 3 -o pk.h5
