@@ -390,6 +390,14 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
             ps->scov[sb] = fmax(ps->scov[sb], ps->bcov[b]);
             ps->bcov_max = fmax(ps->bcov_max, ps->bcov[b]);
         }
+        for (int sq = 0; sq < 16; sq++)
+            for (int qbk = 0; qbk < 16; qbk++) {
+                int b = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
+                for (int c = 0; c < 3; c++)
+                    ps->sbs[sq][c][qbk] = ps->bsph[4 * b + c];
+                ps->sbs[sq][3][qbk] = ps->bcov[b] + ps->bsph[4 * b + 3];
+                ps->sbs[sq][4][qbk] = ps->bcov[b];
+            }
     }
     /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
     for (int f = 0; f < 6; f++) {
@@ -1028,15 +1036,22 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                 double r = rbp + qs->scov[sq] + rp + c[3];
                 if (dx * dx + dy * dy + dz * dz > r * r)
                     continue;
+                /* the super-block's 16 blocks in one vector pass, then the
+                 * survivors in order */
+                const double (*sbs)[16] = qs->sbs[sq];
+                const double rpp = rbp + rp;
+                unsigned char in[16];
+#pragma omp simd
                 for (int qbk = 0; qbk < 16; qbk++) {
-                    int b = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
-                    const double *cc = qs->bsph + 4 * b;
-                    double ex = cc[0] - cb[0], ey = cc[1] - cb[1], ez = cc[2] - cb[2];
-                    double d2 = ex * ex + ey * ey + ez * ez, rr = rbp + qs->bcov[b] + rp + cc[3];
-                    if (d2 > rr * rr)
+                    double ex = sbs[0][qbk] - cb[0], ey = sbs[1][qbk] - cb[1], ez = sbs[2][qbk] - cb[2];
+                    double rr = rpp + sbs[3][qbk];
+                    in[qbk] = ex * ex + ey * ey + ez * ez <= rr * rr;
+                }
+                for (int qbk = 0; qbk < 16; qbk++) {
+                    if (!in[qbk])
                         continue;
-                    w->qsel[ns++] = b;
-                    qcm = fmax(qcm, qs->bcov[b]);
+                    w->qsel[ns++] = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
+                    qcm = qcm > sbs[4][qbk] ? qcm : sbs[4][qbk];
                 }
             }
         if (!ns)

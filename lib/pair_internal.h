@@ -43,6 +43,11 @@ struct sh_pair_shape {
      * cap) with a corner in the block is within bcov of a corner; scov the
      * largest of a super-block's, bcov_max the largest of all */
     double bcov[NBLK], scov[16], bcov_max;
+    /* the blocks of super-block sq in its order (qbk = 0..15, block
+     * (4 (sq / 4) + qbk / 4) 16 + 4 (sq % 4) + qbk % 4): centre x, y, z,
+     * radius + covering radius, covering radius (one vector pass per
+     * super-block in the candidate phase) */
+    double sbs[16][5][16];
     int bstart[NBLK + 1];
     double *bx, *by, *bz;
     int *bid;
