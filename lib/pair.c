@@ -944,28 +944,21 @@ static inline int pair_block_nearest(const sh_pair_shape *qs, int b, double x0, 
 {
     int q0 = qs->bstart[b], n = qs->bstart[b + 1] - q0;
     const double *X = qs->bx + q0, *Y = qs->by + q0, *Z = qs->bz + q0;
-    double mn = *best;
+    double mn = *best, d[BMAXV];
 #pragma omp simd reduction(min : mn)
     for (int u = 0; u < n; u++) {
         double fx = X[u] - x0, fy = Y[u] - x1, fz = Z[u] - x2;
-        double d = fx * fx + fy * fy + fz * fz;
-        mn = d < mn ? d : mn;
+        d[u] = fx * fx + fy * fy + fz * fz;
+        mn = d[u] < mn ? d[u] : mn;
     }
     if (!(mn < *best))
         return -1;
-    int iu = -1;
-    double bd = *best;
-    for (int u = 0; u < n; u++) {
-        double fx = X[u] - x0, fy = Y[u] - x1, fz = Z[u] - x2;
-        double d = fx * fx + fy * fy + fz * fz;
-        if (d < bd) {
-            bd = d;
-            iu = u;
-        }
-    }
-    if (iu < 0)
-        return -1;
-    *best = bd;
+    /* the first vertex at the minimum of the stored distances (the
+     * decision uses the values the minimum was taken over) */
+    int iu = 0;
+    while (iu < n - 1 && !(d[iu] == mn))
+        iu++;
+    *best = mn;
     return qs->bid[q0 + iu];
 }
 
