@@ -1077,7 +1077,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                     sb = sqrt(best);
                 }
             }
-            unsigned char *mk = w->qmask;
+            long long *mk = w->qmk;
 #pragma omp simd
             for (int q = 0; q < ns; q++) {
                 double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];

@@ -76,7 +76,8 @@ struct sh_pair_ws {
     double qlb[NBLK];
     int cia[CNV], cib[CNV], cnb[CNV], cslot[CNV];
     double qsx[4 * NBLK];   /* selected Q blocks' spheres: x, y, z, r rows */
-    unsigned char qmask[NBLK];
+    long long qmk[NBLK];    /* per-vertex mask of the selected Q blocks (a
+                               64-bit lane per double: the pass vectorises) */
     sh_pair_contact kink2;  /* solve_seed: the second foot of a kink contact */
     int has_kink2;
     int warm_runs, warm_found;  /* last sh_pair_contacts call: Newton runs
