@@ -1033,7 +1033,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                  * survivors in order */
                 const double (*sbs)[16] = qs->sbs[sq];
                 const double rpp = rbp + rp;
-                unsigned char in[16];
+                long long in[16];   /* 64-bit lanes: the pass vectorises */
 #pragma omp simd
                 for (int qbk = 0; qbk < 16; qbk++) {
                     double ex = sbs[0][qbk] - cb[0], ey = sbs[1][qbk] - cb[1], ez = sbs[2][qbk] - cb[2];
