@@ -156,6 +156,19 @@ typedef struct pref_ctx {
     sh_proj_opts po;
 } pref_ctx;
 
+/* the reference context's two grains and their poses (rotations from the
+ * quaternions) */
+PREF_FN void pref_ctx_pose(pref_ctx *c, const pref_grain *ga, const pref_grain *gb, const sh_pose *pa,
+                           const sh_pose *pb)
+{
+    c->A = ga;
+    c->B = gb;
+    c->pa = *pa;
+    c->pb = *pb;
+    sh_quat_to_mat(c->pa.q, c->Ra);
+    sh_quat_to_mat(c->pb.q, c->Rb);
+}
+
 PREF_FN void pref_world_of(const sh_pose *p, const double R[9], const sh_shape *s, const double xb[3], double xw[3])
 {
     (void)R;
@@ -275,52 +288,44 @@ PREF_FN double pref_phi_polish(pref_ctx *c, double t, double p, double a[3], dou
  * 1e-6 short of the api's verified kink points), though a pattern search
  * can also stall on a nonsmooth function.  ~10,000-80,000 projections.
  * Returns phi, fills A's point a. */
+/* One round of pref_phi_zoom: the 15 x 15 window of half-width hw about
+ * (*t, *p) (centre excluded); the best point below *f becomes the centre
+ * (*f, a updated).  Returns 1 if one was. */
+PREF_FN int pref_zoom_round(pref_ctx *c, int chart, double hw, double *t, double *p, double *f, double a[3])
+{
+    double bt = *t, bp = *p;
+    int moved = 0;
+    for (int i = -7; i <= 7; i++)
+        for (int j = -7; j <= 7; j++) {
+            double t2 = *t + hw * i / 7, p2 = *p + hw * j / 7, a2[3];
+            if ((!i && !j) || !(t2 > 0 && t2 < M_PI)) continue;
+            double f2 = pref_phi_eval(c, chart, t2, p2, a2, NULL, NULL);
+            if (f2 < *f) {
+                *f = f2;
+                bt = t2;
+                bp = p2;
+                moved = 1;
+                memcpy(a, a2, 3 * sizeof(double));
+            }
+        }
+    *t = bt;
+    *p = bp;
+    return moved;
+}
+
 PREF_FN double pref_phi_zoom(pref_ctx *c, double t, double p, double a[3])
 {
     int chart = 0;
     pref_norm_chart(&chart, &t, &p);
-    double f = pref_phi_eval(c, chart, t, p, a, NULL, NULL), hw = 0.06, t_start = t, p_start = p;
-    for (int round = 0; round < 400 && hw > 1e-12; round++) {
-        double bt = t, bp = p;
-        int moved = 0;
-        for (int i = -7; i <= 7; i++)
-            for (int j = -7; j <= 7; j++) {
-                double t2 = t + hw * i / 7, p2 = p + hw * j / 7, a2[3];
-                if ((!i && !j) || !(t2 > 0 && t2 < M_PI)) continue;
-                double f2 = pref_phi_eval(c, chart, t2, p2, a2, NULL, NULL);
-                if (f2 < f) {
-                    f = f2;
-                    bt = t2;
-                    bp = p2;
-                    moved = 1;
-                    memcpy(a, a2, 3 * sizeof(double));
-                }
-            }
-        t = bt;
-        p = bp;
-        if (!moved)
+    double f = pref_phi_eval(c, chart, t, p, a, NULL, NULL), hw = 0.06, t0 = t, p0 = p;
+    for (int round = 0; round < 400 && hw > 1e-12; round++)
+        if (!pref_zoom_round(c, chart, hw, &t, &p, &f, a))
             hw *= 0.5;
-    }
     /* and a window shrunk by 0.75 every round from the start: it can stall
      * elsewhere on the valley; both are upper bounds, the lower is kept */
-    double t0 = t_start, p0 = p_start, a0[3], f0 = pref_phi_eval(c, chart, t0, p0, a0, NULL, NULL);
-    for (hw = 0.06; hw > 1e-12; hw *= 0.75) {
-        double bt = t0, bp = p0;
-        for (int i = -7; i <= 7; i++)
-            for (int j = -7; j <= 7; j++) {
-                double t2 = t0 + hw * i / 7, p2 = p0 + hw * j / 7, a2[3];
-                if ((!i && !j) || !(t2 > 0 && t2 < M_PI)) continue;
-                double f2 = pref_phi_eval(c, chart, t2, p2, a2, NULL, NULL);
-                if (f2 < f0) {
-                    f0 = f2;
-                    bt = t2;
-                    bp = p2;
-                    memcpy(a0, a2, sizeof a2);
-                }
-            }
-        t0 = bt;
-        p0 = bp;
-    }
+    double a0[3], f0 = pref_phi_eval(c, chart, t0, p0, a0, NULL, NULL);
+    for (hw = 0.06; hw > 1e-12; hw *= 0.75)
+        pref_zoom_round(c, chart, hw, &t0, &p0, &f0, a0);
     if (f0 < f) {
         f = f0;
         memcpy(a, a0, sizeof a0);
@@ -567,12 +572,7 @@ PREF_FN int pref_check(const pref_grain *G, int ngrain, int npairs, gsl_rng *rng
         pref_place_pair(rng, &A, &B, ga, gb, g, w);
         double t1 = pref_now();
         st->t_place += t1 - t0;
-        rc.A = ga;
-        rc.B = gb;
-        rc.pa = A.pose;
-        rc.pb = B.pose;
-        sh_quat_to_mat(rc.pa.q, rc.Ra);
-        sh_quat_to_mat(rc.pb.q, rc.Rb);
+        pref_ctx_pose(&rc, ga, gb, &A.pose, &B.pose);
         /* contact distances a simulator uses: up to 5 % of the size */
         double dcut = fmin(0.05, fmax(0.02, 1.5 * fabs(g)));
         pref_res rr;

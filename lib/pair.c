@@ -1696,6 +1696,33 @@ __attribute__((cold, noinline)) static int kink_min(const sh_pair_body *A, const
     return 1;
 }
 
+/* kink_min from A's point (chart ca, t, p), depth estimate f < 0 (its
+ * magnitude bounds the nearest foot's distance): on success c is its first
+ * contact (and w->kink2 its second foot's, for a kink), both with iters
+ * added; c untouched on failure.  Returns kink_min's result. */
+static int kink_from(const sh_pair_body *A, const sh_pair_body *B, int ca, double t, double p, double f,
+                     int iters, sh_pair_contact *c, sh_pair_ws *w)
+{
+    nstate s;
+    memset(&s, 0, sizeof s);
+    s.ca = ca;
+    s.u[0] = t;
+    s.u[1] = p;
+    s.f = f;
+    sh_pair_contact kc[2];
+    int r = kink_min(A, B, &s, kc, w);
+    if (!r)
+        return 0;
+    *c = kc[0];
+    c->iter += iters;
+    if (r == 1) {
+        w->kink2 = kc[1];
+        w->kink2.iter += iters;
+        w->has_kink2 = 1;
+    }
+    return r;
+}
+
 /* Fallback for a seed the common-normal and distance Newtons both failed
  * on: minimise the signed distance phi itself (nested_min), then polish by
  * the common-normal Newton.  Returns 1 with a converged contact in c. */
@@ -1707,18 +1734,7 @@ static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const n
     double size = fmax(A->radius, B->radius);
     if (!nested_min(A, B, &s3, 60, 1e-11 * size, &it3, w)) {
         /* stalled inside B: the deepest point may sit on B's medial axis */
-        sh_pair_contact kc[2];
-        int r = s3.f < 0 ? kink_min(A, B, &s3, kc, w) : 0;
-        if (!r)
-            return 0;
-        kc[0].iter += it + it3;
-        *c = kc[0];
-        if (r == 1) {
-            kc[1].iter += it + it3;
-            w->kink2 = kc[1];
-            w->has_kink2 = 1;
-        }
-        return 1;
+        return s3.f < 0 && kink_from(A, B, s3.ca, s3.u[0], s3.u[1], s3.f, it + it3, c, w);
     }
     nstate s4 = s3;
     int it4 = newton5(A, B, &s4, o, &conv, w->ew);
@@ -1838,25 +1854,8 @@ __attribute__((cold, noinline)) static void deep_check(const sh_pair_body *A, co
     int nf = kink_feet(B, c->a, depth, fc, ft, fp, fd, w);
     if (!(nf > 0 && fd[0] < depth - 1e-10 * size))
         return;
-    nstate s;
-    memset(&s, 0, sizeof s);
-    s.ca = c->chart_a;
-    s.u[0] = c->ta;
-    s.u[1] = c->pa;
-    s.f = -fd[0];
-    sh_pair_contact kc[2];
-    int r = kink_min(A, B, &s, kc, w), iters = c->iter;
-    if (!r) {
+    if (!kink_from(A, B, c->chart_a, c->ta, c->pa, -fd[0], c->iter, c, w))
         c->converged = 0;
-        return;
-    }
-    *c = kc[0];
-    c->iter += iters;
-    if (r == 1) {
-        w->kink2 = kc[1];
-        w->kink2.iter += iters;
-        w->has_kink2 = 1;
-    }
 }
 
 /* A clearly penetrating seed (vertex estimate below -tnear) whose solvers
@@ -1871,23 +1870,7 @@ __attribute__((cold, noinline)) static void deep_seed(const sh_pair_body *A, con
                                                       const nstate *s0, double dest, sh_pair_contact *c,
                                                       sh_pair_ws *w)
 {
-    nstate s;
-    memset(&s, 0, sizeof s);
-    s.ca = s0->ca;
-    s.u[0] = s0->u[0];
-    s.u[1] = s0->u[1];
-    s.f = dest;
-    sh_pair_contact kc[2];
-    int r = kink_min(A, B, &s, kc, w), iters = c->iter;
-    if (!r)
-        return;
-    *c = kc[0];
-    c->iter += iters;
-    if (r == 1) {
-        w->kink2 = kc[1];
-        w->kink2.iter += iters;
-        w->has_kink2 = 1;
-    }
+    kink_from(A, B, s0->ca, s0->u[0], s0->u[1], dest, c->iter, c, w);
 }
 
 /* Every seed's Newton runs, then the certificate: the only way a contact

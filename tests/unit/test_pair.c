@@ -690,6 +690,31 @@ static void test_stalled_run(void)
     pref_free_grain(&gb);
 }
 
+/* A and B at the recorded poses pa, pb, a pair workspace and a reference
+ * context for them (the recorded-pose tests below).  Returns 1 if all were
+ * set up; posed_close frees the workspaces either way. */
+static int posed_open(const pref_grain *ga, const pref_grain *gb, const sh_pose *pa, const sh_pose *pb,
+                      sh_pair_body *A, sh_pair_body *B, sh_pair_ws **w, pref_ctx *rc)
+{
+    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
+    *w = sh_pair_ws_alloc(N);
+    rc->ew = sh_eval_ws_alloc(N);
+    rc->pw = sh_proj_ws_alloc(N);
+    if (sh_pair_body_set(A, ga->s, ga->ps, pa, NULL) != SH_OK || sh_pair_body_set(B, gb->s, gb->ps, pb, NULL) != SH_OK ||
+        !*w || !rc->ew || !rc->pw)
+        return 0;
+    sh_proj_opts_default(&rc->po);
+    pref_ctx_pose(rc, ga, gb, &A->pose, &B->pose);
+    return 1;
+}
+
+static void posed_close(sh_pair_ws *w, pref_ctx *rc)
+{
+    sh_eval_ws_free(rc->ew);
+    sh_proj_ws_free(rc->pw);
+    sh_pair_ws_free(w);
+}
+
 /* A deep overlap whose deepest point is a kink: bench_pair_check (seed 99,
  * pair 805) placed grains 20013 and 20088 8.8 % into each other, and
  * sh_pair_contacts reported only a separated minimum elsewhere (gap
@@ -716,22 +741,12 @@ static void test_deep_kink(void)
                   .pos = {0.014537147732477464, -0.19325435779724406, -0.92716004897576954},
                   .q = {-0.81928467959930817, 0.27148064163445335, -0.45440781009879544, 0.22041873131116038}};
     sh_pair_body A, B;
-    sh_status st;
-    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
-    CHECK(ok, "poses");
-    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
-    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    sh_pair_ws *w;
     pref_ctx rc;
-    rc.ew = sh_eval_ws_alloc(N);
-    rc.pw = sh_proj_ws_alloc(N);
-    if (ok && w && rc.ew && rc.pw) {
-        sh_proj_opts_default(&rc.po);
-        rc.A = ga;
-        rc.B = gb;
-        rc.pa = A.pose;
-        rc.pb = B.pose;
-        sh_quat_to_mat(rc.pa.q, rc.Ra);
-        sh_quat_to_mat(rc.pb.q, rc.Rb);
+    sh_status st;
+    int ok = posed_open(ga, gb, &pa, &pb, &A, &B, &w, &rc);
+    CHECK(ok, "poses and workspaces");
+    if (ok) {
         pref_res rr;
         pref_reference(&rc, B.box, 0.05, &rr);
         /* the case is what it claims: a deep overlap, no smooth minimum there */
@@ -772,9 +787,7 @@ static void test_deep_kink(void)
         CHECK(found && fabs(c.gap - rr.dmin) <= 1e-9, "closest: found %d gap %.15g vs reference %.15g", found, c.gap,
               rr.dmin);
     }
-    sh_eval_ws_free(rc.ew);
-    sh_proj_ws_free(rc.pw);
-    sh_pair_ws_free(w);
+    posed_close(w, &rc);
 }
 
 /* A false deep overlap: grains 20088 and 20001 0.0047 apart (an
@@ -796,22 +809,12 @@ static void test_false_deep(void)
                   .pos = {-0.75324237925282567, -0.60044437204735379, -0.042150376368530411},
                   .q = {0.83100892351003075, -0.21136599224379418, -0.42944667803197722, -0.28341513208859431}};
     sh_pair_body A, B;
-    sh_status st;
-    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
-    CHECK(ok, "poses");
-    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
-    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    sh_pair_ws *w;
     pref_ctx rc;
-    rc.ew = sh_eval_ws_alloc(N);
-    rc.pw = sh_proj_ws_alloc(N);
-    if (ok && w && rc.ew && rc.pw) {
-        sh_proj_opts_default(&rc.po);
-        rc.A = ga;
-        rc.B = gb;
-        rc.pa = A.pose;
-        rc.pb = B.pose;
-        sh_quat_to_mat(rc.pa.q, rc.Ra);
-        sh_quat_to_mat(rc.pb.q, rc.Rb);
+    sh_status st;
+    int ok = posed_open(ga, gb, &pa, &pb, &A, &B, &w, &rc);
+    CHECK(ok, "poses and workspaces");
+    if (ok) {
         sh_pair_opts o;
         sh_pair_opts_default(&o, 1.0);
         o.d_contact = 2.0;
@@ -834,9 +837,7 @@ static void test_false_deep(void)
         CHECK(found && fabs(c.gap - 0.00472143144619) < 1e-12, "closest: found %d gap %.15g (want 0.00472143144619)", found,
               c.gap);
     }
-    sh_eval_ws_free(rc.ew);
-    sh_proj_ws_free(rc.pw);
-    sh_pair_ws_free(w);
+    posed_close(w, &rc);
 }
 
 /* A 14 % overlap whose deepest point the seeds lost: grains 20013 and 20066
@@ -858,22 +859,12 @@ static void test_deep_seed(void)
                   .pos = {0.63349054962238938, 0.74571472093370772, -0.41810943335234813},
                   .q = {-0.093240375226498001, -0.89840944104870879, 0.27664002146858602, 0.32808079368355098}};
     sh_pair_body A, B;
-    sh_status st;
-    int ok = sh_pair_body_set(&A, ga->s, ga->ps, &pa, &st) == SH_OK && sh_pair_body_set(&B, gb->s, gb->ps, &pb, &st) == SH_OK;
-    CHECK(ok, "poses");
-    int N = ga->s->N > gb->s->N ? ga->s->N : gb->s->N;
-    sh_pair_ws *w = sh_pair_ws_alloc(N);
+    sh_pair_ws *w;
     pref_ctx rc;
-    rc.ew = sh_eval_ws_alloc(N);
-    rc.pw = sh_proj_ws_alloc(N);
-    if (ok && w && rc.ew && rc.pw) {
-        sh_proj_opts_default(&rc.po);
-        rc.A = ga;
-        rc.B = gb;
-        rc.pa = A.pose;
-        rc.pb = B.pose;
-        sh_quat_to_mat(rc.pa.q, rc.Ra);
-        sh_quat_to_mat(rc.pb.q, rc.Rb);
+    sh_status st;
+    int ok = posed_open(ga, gb, &pa, &pb, &A, &B, &w, &rc);
+    CHECK(ok, "poses and workspaces");
+    if (ok) {
         pref_res rr;
         pref_reference(&rc, B.box, 0.05, &rr);
         CHECK(rr.dmin < -0.135, "reference deepest %.6g", rr.dmin);
@@ -894,9 +885,7 @@ static void test_deep_seed(void)
         CHECK(deepest <= rr.dmin + 1e-9, "%d contacts, deepest %.12g above the reference's %.12g", n, deepest, rr.dmin);
         CHECK(!bad, "%d contacts whose gap is not their point's signed distance (or unconverged)", bad);
     }
-    sh_eval_ws_free(rc.ew);
-    sh_proj_ws_free(rc.pw);
-    sh_pair_ws_free(w);
+    posed_close(w, &rc);
 }
 
 int main(void)
