@@ -160,13 +160,15 @@ static double *pack_coef(int N, const double *coef)
     return p;
 }
 
-/* ---- trig table helper: cos(m phi), sin(m phi) by rotation, re-anchored */
-static inline void trig_next(int m, double phi, double c1, double s1,
+/* ---- trig table helper: cos(m phi), sin(m phi) by rotation, re-anchored
+ * every 16 orders (not past N: the value after the last order is unused,
+ * and at N = 15 the re-anchoring sincos was 2 % of an evaluation) */
+static inline void trig_next(int m, int N, double phi, double c1, double s1,
                              double *cm, double *sm)
 {
     double cn = *cm * c1 - *sm * s1;
     double sn = *sm * c1 + *cm * s1;
-    if (((m + 1) & 15) == 0) {
+    if (((m + 1) & 15) == 0 && m < N) {
         cn = cos((m + 1) * phi);
         sn = sin((m + 1) * phi);
     }
@@ -229,7 +231,7 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
                 xpp[c] -= dm * dm * v;
             }
         }
-        trig_next(m, phi, cp, sp, &cm, &sm);
+        trig_next(m, N, phi, cp, sp, &cm, &sm);
     }
     for (int c = 0; c < 3; c++) {
         out->x[c] = x[c];
@@ -297,7 +299,7 @@ eval_one(const double *restrict pack, int N, const sh_eval_ws *w,
             xtp += dm * (cm * s1 - sm * c1);
             xpp -= (dm * dm) * (cm * c0 + sm * s0);
         }
-        trig_next(m, phi, cp, sp, &cm, &sm);
+        trig_next(m, N, phi, cp, sp, &cm, &sm);
     }
     for (int c = 0; c < 3; c++) {
         out->x[c] = x[c];
@@ -473,7 +475,7 @@ eval_block(const double *restrict pack, int N, sh_eval_ws *w,
                 X5[c] -= dm2 * v;
             }
         }
-        if (((m + 1) & 15) == 0) {
+        if (((m + 1) & 15) == 0 && m < N) {
             for (int l = 0; l < LANES; l++) {
                 double p = l < cnt ? phi[l] : 0.0, a, b;
                 sincos((m + 1) * p, &a, &b);
