@@ -24,6 +24,7 @@
 #define NV (NG * NG)
 #define LEAF 8
 #define POLE_SIN 0.3420201433256687   /* sin(20 deg): switch chart below */
+#define POLE_T 0.3490658503988659     /* 20 deg */
 #define GLOBAL_MAX_CELLS 400000
 #define GLOBAL_MAX_LEVEL 40
 /* blocks of BW x BW vertices for the nearest-vertex search and the basin
@@ -51,6 +52,17 @@ static inline void cross(const double a[3], const double b[3], double c[3])
     c[2] = a[0] * b[1] - a[1] * b[0];
 }
 static inline double norm(const double a[3]) { return sqrt(dot(a, a)); }
+/* x if x > lo, else lo (also for NaN x, as fmax(x, lo)); inline where
+ * fmax is a libm call (hot loops: 0.7 % of a query's instructions) */
+static inline double pos_or(double x, double lo) { return x > lo ? x : lo; }
+/* sin(t) < sin(20 deg) without the sine for canonical t in [0, pi] (the
+ * Newton loop's per-iteration chart test: 1 % of a query's instructions) */
+static inline int near_pole(double t)
+{
+    if (t < 0 || t > M_PI)
+        return sin(t) < POLE_SIN;
+    return t < POLE_T || t > M_PI - POLE_T;
+}
 
 /* ---- index --------------------------------------------------------------*/
 typedef struct kd_node {
@@ -97,6 +109,10 @@ struct sh_proj_index {
                            (the remainder's normal part; nhi ~ 0 where the
                            patch curves away from the normal), with margins */
     double *rts;        /* NV: sampled |tangential part of the remainder| */
+    double *rlo, *rhi;  /* NV, radial shapes only: the surface radius |x| over
+                           the cell (sampled range widened by half of it):
+                           the radial inside test decides without an
+                           evaluation when |p| is outside [rlo, rhi] */
     struct vstart {     /* NV: order-2 start data on the Newton chart */
         sh_surf_point sp;
         double t, ph;
@@ -112,7 +128,7 @@ struct sh_proj_ws {
     struct gcell { double t, p, ht, hp; int level; } *stack;
     int *cand;          /* NV: range-query results */
     /* basin check scratch */
-    double dcb[NBK];    /* |p - block centre| */
+    double lbc[NBK];    /* |p - block centre| - bcov: the block's patch bound */
     double *lbv;        /* NV: cell lower bounds of this query */
     unsigned *mark;     /* NV: == stamp when lbv is valid (live cell) */
     unsigned stamp;
@@ -263,6 +279,7 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
     for (int k = 0; k < NV; k++) {
         const root_cell *rc = &ix->cells[k];
         double tc = vtheta(k / NG), pc = vphi(k % NG), h = 0, e = 0, lo = 0, hi = 0, et = 0;
+        double rmin = INFINITY, rmax = 0;
         for (int a = 0; a < NS; a++)
             for (int b = 0; b < NS; b++) {
                 th[a * NS + b] = tc + ht * (2.0 * a / (NS - 1) - 1);
@@ -282,7 +299,16 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
             lo = fmin(lo, ln);
             hi = fmax(hi, ln);
             et = fmax(et, norm(lt));
+            rmin = fmin(rmin, norm(sp[q].x));
+            rmax = fmax(rmax, norm(sp[q].x));
         }
+        /* the 5 x 5 samples include the cell's edges and corners; an
+         * extremum between samples exceeds them by ~1/16 of the sampled
+         * range for a quadratic patch: half the range as margin (measured
+         * on the nine shipped grains at 25 x 25 points per cell: at most
+         * 0.042 of the range, 6.6e-4 size; test_radial_signs) */
+        ix->rlo[k] = ix->radial ? rmin - 0.5 * (rmax - rmin) - 1e-12 * ix->size : INFINITY;
+        ix->rhi[k] = ix->radial ? rmax + 0.5 * (rmax - rmin) + 1e-12 * ix->size : 0;
         ix->hs[k] = HS_SAFETY * h + 1e-13 * ix->size;
         ix->r2s[k] = R2S_SAFETY * e + 1e-13 * ix->size;
         /* the one-sided range: safety factor and, for the extremum between
@@ -369,10 +395,13 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->nlo = malloc(NV * sizeof(double));
     ix->nhi = malloc(NV * sizeof(double));
     ix->rts = malloc(NV * sizeof(double));
+    ix->rlo = malloc(NV * sizeof(double));
+    ix->rhi = malloc(NV * sizeof(double));
     ix->vs = malloc(NV * sizeof *ix->vs);
     if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
         !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
-        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs)
+        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs ||
+        !ix->rlo || !ix->rhi)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
     const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
@@ -445,6 +474,8 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->nlo);
     free(ix->nhi);
     free(ix->rts);
+    free(ix->rlo);
+    free(ix->rhi);
     free(ix->vs);
     free(ix);
 }
@@ -459,8 +490,8 @@ const double *sh_proj_vertex(const sh_proj_index *ix, int v)
  * when its sphere bound |p - c| - rad exceeds the best distance by a margin
  * far above the rounding of the bound (1e-12 relative), so ties are visited
  * and broken by the lowest grid index: the answer is bit-identical to the
- * scan.  dcb[NBK] receives |p - c_b| for every block (the basin check reuses
- * it). */
+ * scan.  lbc[NBK] receives |p - c_b| - bcov_b for every block (the basin
+ * check's block bound). */
 static inline void block_scan(const sh_proj_index *ix, int b, const double p[3],
                               double *bd, int *best)
 {
@@ -484,30 +515,34 @@ static inline void block_scan(const sh_proj_index *ix, int b, const double p[3],
 }
 
 static int nearest_blocks(const sh_proj_index *ix, const double p[3],
-                          double *dcb, double *d2out)
+                          double *lbc, double *d2out)
 {
-    const double *cx = ix->bc, *cy = cx + NBK, *cz = cy + NBK, *br = ix->brad;
-    double lb[NBK], slack[NBK];
+    const double *cx = ix->bc, *cy = cx + NBK, *cz = cy + NBK, *br = ix->brad,
+                 *bc = ix->bcov;
+    double lb[NBK];     /* sphere bound less its slack */
 #pragma omp simd
     for (int b = 0; b < NBK; b++) {
         double dx = cx[b] - p[0], dy = cy[b] - p[1], dz = cz[b] - p[2];
-        dcb[b] = sqrt(dx * dx + dy * dy + dz * dz);
-        lb[b] = dcb[b] - br[b];
-        slack[b] = 1e-12 * (dcb[b] + br[b]);
+        double d = sqrt(dx * dx + dy * dy + dz * dz);
+        lb[b] = (d - br[b]) - 1e-12 * (d + br[b]);
+        lbc[b] = d - bc[b];
     }
-    int first = 0;
+    /* the block with the lowest bound first (any of equal bounds: the
+     * answer does not depend on the order, only the work does) */
     double fl = INFINITY;
+#pragma omp simd reduction(min : fl)
     for (int b = 0; b < NBK; b++)
-        if (lb[b] < fl) {
-            fl = lb[b];
-            first = b;
-        }
+        fl = lb[b] < fl ? lb[b] : fl;
+    int first = 0;
+    while (first < NBK - 1 && !(lb[first] == fl))
+        first++;
     double bd = INFINITY;
     int best = -1;
     block_scan(ix, first, p, &bd, &best);
     double sb = sqrt(bd);
+    lb[first] = INFINITY;
     for (int b = 0; b < NBK; b++) {
-        if (b == first || lb[b] > sb + slack[b])
+        if (lb[b] > sb)
             continue;
         block_scan(ix, b, p, &bd, &best);
         sb = sqrt(bd);
@@ -520,8 +555,8 @@ static int nearest_blocks(const sh_proj_index *ix, const double p[3],
 int sh_proj_nearest_vertex(const sh_proj_index *ix, const double p[3],
                            double *d2out)
 {
-    double dcb[NBK];
-    return nearest_blocks(ix, p, dcb, d2out);
+    double lbc[NBK];
+    return nearest_blocks(ix, p, lbc, d2out);
 }
 
 /* All vertices with squared distance < r2 (grid indices into out). */
@@ -636,7 +671,7 @@ static int tr_step(double E, double F, double G, double H00, double H01,
                    double H11, double g0, double g1, double trust, double *d0,
                    double *d1, double *pred)
 {
-    double l00 = sqrt(E), l10 = F / l00, l11 = sqrt(fmax(G - l10 * l10, 1e-300));
+    double l00 = sqrt(E), l10 = F / l00, l11 = sqrt(pos_or(G - l10 * l10, 1e-300));
     /* Li = L^-1 */
     double i00 = 1 / l00, i10 = -l10 / (l00 * l11), i11 = 1 / l11;
     /* gh = Li g */
@@ -653,9 +688,19 @@ static int tr_step(double E, double F, double G, double H00, double H01,
         c = 1;
         sn = 0;
     } else {
-        double ang = 0.5 * atan2(2 * h01, h00 - h11);   /* lam2's vector */
-        c = -sin(ang);
-        sn = cos(ang);
+        /* lam2's vector (cos a, sin a), 2a = atan2(h01, df), by the
+         * half-angle formulas on the larger of the two (no cancellation;
+         * atan2, sin and cos were 3 % of a query's instructions) */
+        double c2 = df / rad, s2 = h01 / rad, ca, sa;
+        if (c2 >= 0) {
+            ca = sqrt(0.5 * (1 + c2));
+            sa = s2 / (2 * ca);
+        } else {
+            sa = copysign(sqrt(0.5 * (1 - c2)), s2);
+            ca = s2 / (2 * sa);
+        }
+        c = -sa;
+        sn = ca;
     }
     /* gamma in eigenbasis: q1 = (c, sn) for lam1, q2 = (-sn, c) for lam2 */
     double y1 = c * a0 + sn * a1, y2 = -sn * a0 + c * a1, s1, s2;
@@ -753,7 +798,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
     int order1 = 0;                     /* sp holds order-1 data only */
     int reeval = 0;                     /* order-2 evaluations after such a point */
     for (;;) {
-        if (sin(t) < POLE_SIN) {       /* switch chart near a pole */
+        if (near_pole(t)) {            /* switch chart near a pole */
             double t2, p2;
             sh_chart_map(chart, t, ph, &t2, &p2);
             chart = !chart;
@@ -770,7 +815,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         double det = E * G - F * F;
         /* tangential residual |P_T (x - p)| = sqrt(g^T (J^T J)^-1 g) */
         double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
-        double tn = sqrt(fmax(tn2, 0));
+        double tn = sqrt(pos_or(tn2, 0));
         if (tn <= tol) {
             conv = 1;
             break;
@@ -797,8 +842,8 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
                 *captured = cap;
             break;
         }
-        double sl = sqrt(fmax(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
-        double dmax = fmax(fabs(d0), fabs(d1));
+        double sl = sqrt(pos_or(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
+        double dmax = fabs(d0) > fabs(d1) ? fabs(d0) : fabs(d1);
         if (dmax > 0.5) {   /* parameter-space cap (chart validity) */
             double k = 0.5 / dmax;
             d0 *= k;
@@ -993,6 +1038,15 @@ static int radial_sign(const sh_shape *s, const sh_proj_index *ix,
     double ph = atan2(u[1], u[0]);
     if (ph < 0)
         ph += 2 * M_PI;
+    if (radial) {   /* the cell holding direction u: its radius range */
+        int i = (int)(t / (M_PI / NG)), j = (int)floor(ph / (2 * M_PI / NG) + 0.5);
+        i = i < 0 ? 0 : i >= NG ? NG - 1 : i;
+        j = j < 0 ? j + NG : j >= NG ? j - NG : j;
+        if (dn < ix->rlo[i * NG + j])
+            return -1;
+        if (dn > ix->rhi[i * NG + j])
+            return 1;
+    }
     int chart = 0;
     sh_surf_point sp;
     if (!radial) {
@@ -1339,7 +1393,7 @@ static int grid_nbrs(int k, int out[8])
                 ii = i;
                 jj = j + NG / 2 + dj;
             }
-            jj = ((jj % NG) + NG) % NG;
+            jj = jj < 0 ? jj + NG : jj >= NG ? jj - NG : jj;  /* -1 <= jj < 2 NG */
             out[n++] = ii * NG + jj;
         }
     return n;
@@ -1403,10 +1457,16 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
         w->stamp = 1;
     }
     const unsigned stamp = w->stamp;
-    /* live cells */
+    /* live cells: the blocks whose sphere reaches below the best distance
+     * (a branch-free pass), then their cells */
+    int blk[NBK], nblk = 0;
+    const double beb = best - eps;
     for (int b = 0; b < NBK; b++) {
-        if (w->dcb[b] - ix->bcov[b] >= best - eps)
-            continue;
+        blk[nblk] = b;
+        nblk += w->lbc[b] < beb;
+    }
+    for (int bq = 0; bq < nblk; bq++) {
+        const int b = blk[bq];
         const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV, *bh = ix->bhs + BV * b;
         const int *id = ix->bvid + BV * b;
         /* |p - x_k| - hs_k >= best - eps, without the square root: one
@@ -1434,12 +1494,12 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             if (nb >= best - eps)
                 continue;
             double bd = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0);
-            double tb = sqrt(fmax(bd * bd - hn * hn, 0)) - ix->rts[k];
+            double tb = sqrt(pos_or(bd * bd - hn * hn, 0)) - ix->rts[k];
             double lb = tb > 0 ? sqrt(nb * nb + tb * tb) : nb;
             /* the seeds' order and local minima use the ball bound (measured
              * 5 % fewer evaluations than ordering by the tighter one) */
             double lb0 = bd - ix->r2s[k];
-            if (fmax(lb, lb0) >= best - eps)
+            if (lb >= best - eps || lb0 >= best - eps)
                 continue;
             w->lbv[k] = lb0;
             w->mark[k] = stamp;
@@ -1588,7 +1648,7 @@ int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
         return SH_EUSAGE;
     double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
     int v = o->start == SH_PROJ_START_SCAN ? scan_nearest(s, ix, p, w->ev)
-                                           : nearest_blocks(ix, p, w->dcb, NULL);
+                                           : nearest_blocks(ix, p, w->lbc, NULL);
     double t0 = vtheta(v / NG), p0 = vphi(v % NG);
     if (o->method == SH_PROJ_NEWTON) {
         if (ix) {
@@ -1601,7 +1661,7 @@ int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
         r->evals = r->iter;
         if (ix && o->basin_check && !o->global) {
             if (o->start == SH_PROJ_START_SCAN)
-                nearest_blocks(ix, p, w->dcb, NULL);
+                nearest_blocks(ix, p, w->lbc, NULL);
             basin_check(s, ix, p, o, scale, v, r, w);
         }
         if (ix && o->multi_start)

@@ -294,6 +294,58 @@ static void test_normal_offsets(void)
     sh_proj_index_free(ix);
 }
 
+/* The radial inside test with an index decides most points from the
+ * cell's sampled radius range, without an evaluation: on 2 x 2 x 10^5
+ * points at |p| = r(u) (1 + delta), delta = +-10^U(-11, -1), plus points on
+ * cell edges, corners and the poles, the sign must be that of delta (the
+ * surface radius along u, r(u) = |x(theta_u, phi_u)| for these radially
+ * parameterised shapes, is the independent truth; |delta| >= 1e-11 is far
+ * above the exact path's 1e-13 on-surface band).  A sampled range that
+ * missed an extremum of r by more than its margin gives wrong signs for
+ * the points between. */
+static void radial_signs_on(const sh_shape *s, unsigned long long seed)
+{
+    sh_proj_index *ix = sh_proj_index_alloc(s, NULL);
+    sh_proj_ws *w = sh_proj_ws_alloc(s->N);
+    sh_eval_ws *ev = sh_eval_ws_alloc(s->N);
+    unsigned long long st = seed;
+    int bad = 0, n = 0;
+    for (int q = 0; q < 200000; q++) {
+        double t, ph, u[3], p[3];
+        if (q % 4 == 0) {   /* cell edges and corners (grid of 65 x 65 cells) */
+            int i = (int)(ref_u01(&st) * 66), j = (int)(ref_u01(&st) * 65);
+            t = i * M_PI / 65 + (q % 8 == 0 ? 0 : (ref_u01(&st) - 0.5) * 1e-9);
+            ph = (j + 0.5) * 2 * M_PI / 65 + (q % 16 == 0 ? (ref_u01(&st) - 0.5) * 0.09 : 0);
+            t = t < 0 ? 0 : t > M_PI ? M_PI : t;
+        } else {
+            ref_dir(&st, u);
+            t = acos(u[2]);
+            ph = atan2(u[1], u[0]);
+        }
+        u[0] = sin(t) * cos(ph);
+        u[1] = sin(t) * sin(ph);
+        u[2] = cos(t);
+        sh_surf_point sp;
+        sh_shape_eval(s, 0, t, ph, 0, &sp, ev);
+        double r = sqrt(sp.x[0] * sp.x[0] + sp.x[1] * sp.x[1] + sp.x[2] * sp.x[2]);
+        double delta = pow(10, -11 + 10 * ref_u01(&st)) * (q % 2 ? 1 : -1);
+        for (int k = 0; k < 3; k++)
+            p[k] = r * (1 + delta) * u[k];
+        int sg = sh_proj_inside_radial(s, ix, p, w);
+        bad += sg != (delta > 0 ? 1 : -1);
+        n++;
+    }
+    CHECK(bad == 0, "%s: %d of %d radial signs wrong", s->name, bad, n);
+    sh_eval_ws_free(ev);
+    sh_proj_ws_free(w);
+    sh_proj_index_free(ix);
+}
+static void test_radial_signs(void)
+{
+    radial_signs_on(g1, 31);
+    radial_signs_on(g2, 32);
+}
+
 static void test_bad_args(void)
 {
     sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
@@ -326,6 +378,7 @@ int main(void)
     RUN(test_normal_offsets);
     RUN(test_batch_threads);
     RUN(test_bad_args);
+    RUN(test_radial_signs);
     RUN(test_concave_cell_split);
     RUN(test_accuracy_20001);
     RUN(test_accuracy_az);
