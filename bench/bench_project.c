@@ -71,7 +71,7 @@ static void free_queries(qset *q)
 }
 
 typedef struct stats {
-    double maxerr, sumit, secs, sumst;
+    double maxerr, sumit, secs, sumst, sumev;
     int maxit, nconv, n, signerr, wrong, maxst, nrep;
 } stats;
 
@@ -108,6 +108,7 @@ static stats run(const sh_shape *s, const sh_proj_index *ix, qset *q,
         r.nconv += res[i].converged;
         r.wrong += e > 1e-10;
         r.sumst += res[i].starts;
+        r.sumev += res[i].evals;
         if (res[i].starts > r.maxst)
             r.maxst = res[i].starts;
     }
@@ -142,8 +143,9 @@ int main(int argc, char **argv)
         printf("## Default method (Newton) vs reference, %zu queries per grain, xyz degree %d\n\n",
                nq, NRAD + 1);
         printf("| grain | converged | err > 1e-10 size | max err / size | mean it | max it | "
-               "mean / max starts | wrong sign | worst kind | us/query | reference repaired |\n"
-               "|---|---|---|---|---|---|---|---|---|---|---|\n");
+               "mean evals | mean / max starts | wrong sign | worst kind | us/query | reference "
+               "repaired |\n"
+               "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for (int gi = 0; gi < ngr; gi++) {
             sh_shape *s = ref_load_anm(grains[gi], NRAD);
             if (!s)
@@ -165,10 +167,11 @@ int main(int argc, char **argv)
                 if (kerr[k] > kerr[wk])
                     wk = k;
             const char *nm = strrchr(grains[gi], '/') + 1;
-            printf("| %s | %d/%d | %d | %.2e | %.2f | %d | %.3f / %d | %d | %s %.1e | %.2f | %d |\n", nm,
+            printf("| %s | %d/%d | %d | %.2e | %.2f | %d | %.2f | %.3f / %d | %d | %s %.1e | %.2f | "
+                   "%d |\n", nm,
                    st.nconv, st.n, st.wrong, st.maxerr, st.sumit / st.n, st.maxit,
-                   st.sumst / st.n, st.maxst, signerr, ref_kind_name[wk], kerr[wk],
-                   1e6 * st.secs / st.n, st.nrep);
+                   st.sumev / st.n, st.sumst / st.n, st.maxst, signerr, ref_kind_name[wk],
+                   kerr[wk], 1e6 * st.secs / st.n, st.nrep);
             fflush(stdout);
             if (getenv("BENCH_DUMP")) {
                 for (size_t i = 0; i < nq; i++) {
@@ -196,24 +199,27 @@ int main(int argc, char **argv)
         printf("## Speed against error, %s, xyz degree %d, %zu queries of the mix, one core\n\n",
                "Ottawa-sand-anm-20001", NRAD + 1, ns);
         printf("| method | start | tol | converged | err > 1e-10 size | max err / size | mean it | "
-               "max it | mean starts | us/query | queries/s | speed-up vs paper HW |\n"
-               "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+               "max it | mean evals | mean starts | us/query | queries/s | speed-up vs paper HW |\n"
+               "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         /* global: 1 = --global, -1 = Newton without the basin check (the
-         * previous default, local only) */
-        struct { int m, start; double tol; int global; } cfg[] = {
-            {SH_PROJ_HUWALLNER, SH_PROJ_START_SCAN, 1e-5, 0},
-            {SH_PROJ_FIRST, SH_PROJ_START_SCAN, 1e-5, 0},
-            {SH_PROJ_HUWALLNER, SH_PROJ_START_INDEX, 1e-5, 0},
-            {SH_PROJ_HUWALLNER, SH_PROJ_START_INDEX, 1e-7, 0},
-            {SH_PROJ_FIRST, SH_PROJ_START_INDEX, 1e-7, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-4, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-6, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-10, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 0},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, -1},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, -1},
-            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 1},
+         * previous default, local only); nopatch: start_patch = 0 */
+        struct { int m, start; double tol; int global, nopatch; } cfg[] = {
+            {SH_PROJ_HUWALLNER, SH_PROJ_START_SCAN, 1e-5, 0, 0},
+            {SH_PROJ_FIRST, SH_PROJ_START_SCAN, 1e-5, 0, 0},
+            {SH_PROJ_HUWALLNER, SH_PROJ_START_INDEX, 1e-5, 0, 0},
+            {SH_PROJ_HUWALLNER, SH_PROJ_START_INDEX, 1e-7, 0, 0},
+            {SH_PROJ_FIRST, SH_PROJ_START_INDEX, 1e-7, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-4, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-6, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-10, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-10, 0, 1},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 0, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 0, 1},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-8, -1, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, -1, 0},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, -1, 1},
+            {SH_PROJ_NEWTON, SH_PROJ_START_INDEX, 1e-12, 1, 0},
         };
         /* the default method once first, so that every row is scored against
          * the same (repaired) reference */
@@ -233,17 +239,21 @@ int main(int argc, char **argv)
             o.global = cfg[c].global > 0;
             if (cfg[c].global < 0)
                 o.basin_check = 0;
+            if (cfg[c].nopatch)
+                o.start_patch = 0;
             size_t nn = cfg[c].global > 0 ? (ns < 2000 ? ns : 2000) : ns;
             stats st = run(s, ix, &q, &o, nn, res, cfg[c].global > 0 ? 1 : 3);
             double us = 1e6 * st.secs / st.n;
             if (c == 0)
                 base = us;
-            printf("| %s%s | %s | %g | %d/%d | %d | %.2e | %.2f | %d | %.2f | %.3f | %.0f | %.1f |\n",
+            printf("| %s%s%s | %s | %g | %d/%d | %d | %.2e | %.2f | %d | %.2f | %.2f | %.3f | %.0f | "
+                   "%.1f |\n",
                    mname[cfg[c].m],
                    cfg[c].global > 0 ? " --global" : cfg[c].global < 0 ? " (no basin check)" : "",
+                   cfg[c].nopatch ? " (no start patches)" : "",
                    cfg[c].start ? "65x65 scan" : "block index", cfg[c].tol, st.nconv, st.n,
-                   st.wrong, st.maxerr, st.sumit / st.n, st.maxit, st.sumst / st.n, us, 1e6 / us,
-                   base / us);
+                   st.wrong, st.maxerr, st.sumit / st.n, st.maxit, st.sumev / st.n,
+                   st.sumst / st.n, us, 1e6 / us, base / us);
             fflush(stdout);
         }
         /* batch, both cores */

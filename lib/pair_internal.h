@@ -177,9 +177,12 @@ static inline int grid_nb(int i, int j, int di, int dj)
     }
     if (ii < 0 || ii >= PG)
         return -1;
-    jj %= PG;
-    if (jj < 0)
-        jj += PG;
+    if (jj < 0 || jj >= PG) {   /* the modulo only off the grid (it was 1.8 %
+                                   of the pair search's instructions) */
+        jj %= PG;
+        if (jj < 0)
+            jj += PG;
+    }
     return ii * PG + jj;
 }
 

@@ -14,6 +14,7 @@
  *    x(theta, phi)), Newton from every cell whose centre beats the best.
  */
 #define _GNU_SOURCE
+#include <complex.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -38,6 +39,10 @@
 #define NRANGE_MARGIN 0.1   /* margin of the remainder's normal range, x r2 */
 #define SEED_MAX 64         /* basin check: seeds kept per query */
 #define RUN_MAX 12          /* basin check: extra Newton runs per query */
+#define TD 6                /* start patches: total degree of the Taylor patch */
+#define NTAY ((TD + 1) * (TD + 2) / 2)
+#define PATCH_BOX 1.5       /* patch valid for |dt| <= 1.5 ht0, |dp| <= 1.5 hp0 */
+#define PATCH_MAXERR 1e-4   /* no patch where its sampled error exceeds this x size */
 
 
 /* ---- small vector helpers ---------------------------------------------*/
@@ -102,6 +107,11 @@ struct sh_proj_index {
     double *bv;         /* block b: bv[3 BV b ...]: BV x, BV y, BV z */
     int *bvid;          /* NV: grid index of the block-ordered vertices */
     double *bhs;        /* NV: hs of the block-ordered vertices */
+    struct bcell {      /* NV, block order: what the basin check's cell test
+                           reads, in two cache lines (it was six arrays) */
+        double n[3], xt[3], xp[3];
+        double nlo, nhi, rts, r2s, pad[3];
+    } *bcells;
     double *hs;         /* NV: sampled cell radius (x HS_SAFETY) */
     double *r2s;        /* NV: sampled |x(c + d) - x(c) - J d| bound over the
                            cell (x R2S_SAFETY) */
@@ -117,7 +127,13 @@ struct sh_proj_index {
         sh_surf_point sp;
         double t, ph;
         int chart;
+        double terr;    /* sampled error bound of the start patch (length),
+                           0 when the vertex has none */
     } *vs;
+    double *tay;        /* NV x NTAY x 4: degree-TD Taylor patch of x about
+                           each vertex's start (chart vs.chart, coordinates
+                           (t - vs.t, ph - vs.ph)), monomials u^a v^b in the
+                           order a = 0..TD, b = 0..TD-a; (x, y, z, 0) each */
 };
 
 struct sh_proj_ws {
@@ -270,6 +286,226 @@ static inline double vphi(int j) { return 2.0 * M_PI * j / NG; }
  * the tangent-plane approximation x(c) + J d, both with safety factors (the
  * basin check, docs/CONTACT.md); the order-2 start data of every vertex on
  * the chart Newton uses there; the blocks.  ix->v, ix->cells filled. */
+/* ---- start patches -------------------------------------------------------
+ * x(t, ph) on the torus [0, 2 pi)^2 (extended by x(t, ph) = x(2 pi - t,
+ * ph + pi) for t > pi, which is how every term P_n^m(cos t) e^{i m ph}
+ * continues) is a trigonometric polynomial of degree <= N in each variable,
+ * so M = 2N + 2 samples per variable give its Fourier coefficients exactly
+ * (to rounding), and from them every derivative at any point: the Taylor
+ * coefficients of a patch about each vertex's start.  Newton runs its first
+ * steps on the patch (~0.4k instead of ~5.5k instructions per evaluation at
+ * N = 15) and finishes on the exact surface. */
+typedef double v4d __attribute__((vector_size(32)));
+
+static void patch_eval(const double *T, double u, double v, sh_surf_point *o)
+{
+    double pu[TD + 1], pv[TD + 1];
+    pu[0] = pv[0] = 1;
+    for (int i = 1; i <= TD; i++) {
+        pu[i] = pu[i - 1] * u;
+        pv[i] = pv[i - 1] * v;
+    }
+    const v4d z = {0, 0, 0, 0};
+    v4d x = z, xt = z, xp = z, xtt = z, xtp = z, xpp = z;
+    int q = 0;
+    for (int a = 0; a <= TD; a++) {
+        /* S = sum_b T_ab v^b and its first two v-derivatives */
+        v4d S = z, S1 = z, S2 = z;
+        for (int b = 0; a + b <= TD; b++, q++) {
+            v4d c;
+            __builtin_memcpy(&c, T + 4 * q, sizeof c);
+            S += c * pv[b];
+            if (b >= 1)
+                S1 += c * (b * pv[b - 1]);
+            if (b >= 2)
+                S2 += c * (b * (b - 1) * pv[b - 2]);
+        }
+        x += S * pu[a];
+        xp += S1 * pu[a];
+        xpp += S2 * pu[a];
+        if (a >= 1) {
+            xt += S * (a * pu[a - 1]);
+            xtp += S1 * (a * pu[a - 1]);
+        }
+        if (a >= 2)
+            xtt += S * (a * (a - 1) * pu[a - 2]);
+    }
+    for (int c = 0; c < 3; c++) {
+        o->x[c] = x[c];
+        o->xt[c] = xt[c];
+        o->xp[c] = xp[c];
+        o->xtt[c] = xtt[c];
+        o->xtp[c] = xtp[c];
+        o->xpp[c] = xpp[c];
+    }
+}
+
+/* Fourier coefficients of chart c on the M x M torus grid: F[(k M + m) 3 + c]
+ * (frequencies k, m taken mod M into [-M/2, M/2); the Nyquist ones are 0). */
+static int torus_dft(const sh_shape *s, int chart, int M, double complex *F,
+                     sh_eval_ws *ev)
+{
+    double complex *Q = malloc((size_t)M * M * 3 * sizeof *Q), *w = malloc(M * sizeof *w);
+    double *S = malloc((size_t)M * M * 3 * sizeof *S);
+    if (!Q || !w || !S) {
+        free(Q);
+        free(w);
+        free(S);
+        return -1;
+    }
+    for (int j = 0; j < M; j++)
+        w[j] = cexp(-2 * M_PI * I * j / M);
+    for (int a = 0; a < M; a++)
+        for (int b = 0; b < M; b++) {
+            double t = 2 * M_PI * a / M, ph = 2 * M_PI * b / M;
+            if (t > M_PI) {
+                t = 2 * M_PI - t;
+                ph += M_PI;
+            }
+            sh_surf_point sp;
+            sh_shape_eval(s, chart, t, ph, 0, &sp, ev);
+            memcpy(S + 3 * ((size_t)a * M + b), sp.x, 3 * sizeof(double));
+        }
+    for (int a = 0; a < M; a++)             /* over ph: Q[a][m] */
+        for (int m = 0; m < M; m++)
+            for (int c = 0; c < 3; c++) {
+                double complex acc = 0;
+                for (int b = 0; b < M; b++)
+                    acc += S[3 * ((size_t)a * M + b) + c] * w[(size_t)m * b % M];
+                Q[3 * ((size_t)a * M + m) + c] = acc;
+            }
+    for (int k = 0; k < M; k++)             /* over t */
+        for (int m = 0; m < M; m++)
+            for (int c = 0; c < 3; c++) {
+                double complex acc = 0;
+                if (k != M / 2 && m != M / 2)
+                    for (int a = 0; a < M; a++)
+                        acc += Q[3 * ((size_t)a * M + m) + c] * w[(size_t)k * a % M];
+                F[3 * ((size_t)k * M + m) + c] = acc / ((double)M * M);
+            }
+    free(Q);
+    free(w);
+    free(S);
+    return 0;
+}
+
+/* Taylor coefficients T (NTAY x 4) about (t0, p0) from F; G (scratch,
+ * (TD + 1) x M x 3 complex as re/im pairs) holds sum_k F_km (i k)^a
+ * e^{i k t0}, reused while t0 repeats (*gt0).  Real arithmetic: C's
+ * complex product goes through __muldc3 (NaN rules), 4x slower here. */
+static void patch_coefs(const double *Fre, const double *Fim, int M, double t0,
+                        double p0, double *G, double *gt0, double *T)
+{
+    const int L = M * 3;    /* one plane row: (m, c) */
+    if (*gt0 != t0) {
+        for (int i = 0; i < 2 * (TD + 1) * L; i++)
+            G[i] = 0;
+        for (int k = 0; k < M; k++) {
+            int kk = k < M / 2 ? k : k - M;
+            double er = cos(kk * t0), ei = sin(kk * t0);
+            for (int a = 0; a <= TD; a++) {
+                /* times e^{i k t0} (i k)^a; G_a: L re, then L im */
+                double *restrict gr = G + 2 * (size_t)a * L, *restrict gi = gr + L;
+                const double *fr = Fre + (size_t)k * L, *fi = Fim + (size_t)k * L;
+#pragma omp simd
+                for (int j = 0; j < L; j++) {
+                    gr[j] += fr[j] * er - fi[j] * ei;
+                    gi[j] += fr[j] * ei + fi[j] * er;
+                }
+                double nr = -ei * kk, ni = er * kk;     /* times i k */
+                er = nr;
+                ei = ni;
+            }
+        }
+        *gt0 = t0;
+    }
+    double fact[TD + 1];
+    fact[0] = 1;
+    for (int i = 1; i <= TD; i++)
+        fact[i] = fact[i - 1] * i;
+    double Er[(TD + 1) * 2 * (SH_NMAX + 1)], Ei[(TD + 1) * 2 * (SH_NMAX + 1)];
+    for (int m = 0; m < M; m++) {
+        int mm = m < M / 2 ? m : m - M;
+        double er = cos(mm * p0), ei = sin(mm * p0);
+        for (int b = 0; b <= TD; b++) {
+            Er[b * M + m] = er;
+            Ei[b * M + m] = ei;
+            double nr = -ei * mm, ni = er * mm;
+            er = nr;
+            ei = ni;
+        }
+    }
+    int q = 0;
+    for (int a = 0; a <= TD; a++)
+        for (int b = 0; a + b <= TD; b++, q++) {
+            double acc[3] = {0, 0, 0};
+            const double *gr = G + 2 * (size_t)a * L, *gi = gr + L;
+            for (int m = 0; m < M; m++)
+                for (int c = 0; c < 3; c++)
+                    acc[c] += gr[3 * m + c] * Er[b * M + m] - gi[3 * m + c] * Ei[b * M + m];
+            for (int c = 0; c < 3; c++)
+                T[4 * q + c] = acc[c] / (fact[a] * fact[b]);
+            T[4 * q + 3] = 0;
+        }
+}
+
+/* Patches of every vertex's start and their sampled errors: the patch
+ * against the exact surface at the corners and edge midpoints of the
+ * validity box (a Taylor remainder grows outwards), x 2. */
+static int build_patches(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
+{
+    const int M = 2 * s->N + 2;
+    double complex *F[2] = {malloc((size_t)M * M * 3 * sizeof(double complex)),
+                            malloc((size_t)M * M * 3 * sizeof(double complex))};
+    double *G = malloc((size_t)2 * (TD + 1) * M * 3 * sizeof *G);
+    double *Fp = malloc((size_t)4 * M * M * 3 * sizeof *Fp);   /* re, im planes per chart */
+    int rc = -1;
+    if (!F[0] || !F[1] || !G || !Fp || torus_dft(s, 0, M, F[0], ev) ||
+        torus_dft(s, 1, M, F[1], ev))
+        goto out;
+    for (int c = 0; c < 2; c++)
+        for (size_t i = 0; i < (size_t)M * M * 3; i++) {
+            Fp[(2 * c) * (size_t)M * M * 3 + i] = creal(F[c][i]);
+            Fp[(2 * c + 1) * (size_t)M * M * 3 + i] = cimag(F[c][i]);
+        }
+    const double bt = PATCH_BOX * 0.5 * M_PI / NG, bp = PATCH_BOX * M_PI / NG;
+    static const double pts[8][2] = {{-1, -1}, {-1, 1}, {1, -1}, {1, 1},
+                                     {-1, 0}, {1, 0}, {0, -1}, {0, 1}};
+    double gt0[2] = {NAN, NAN};
+    for (int k = 0; k < NV; k++) {
+        struct vstart *v = &ix->vs[k];
+        double *T = ix->tay + (size_t)k * NTAY * 4;
+        /* chart-1 starts each have their own t0: a separate G cache */
+        patch_coefs(Fp + 2 * v->chart * (size_t)M * M * 3, Fp + (2 * v->chart + 1) * (size_t)M * M * 3,
+                    M, v->t, v->ph, G, &gt0[v->chart], T);
+        if (v->chart)
+            gt0[1] = NAN, gt0[0] = NAN;
+        double e = 0, th[8], ph[8];
+        sh_surf_point ex[8];
+        for (int q = 0; q < 8; q++) {
+            th[q] = v->t + pts[q][0] * bt;
+            ph[q] = v->ph + pts[q][1] * bp;
+        }
+        sh_shape_eval_batch(s, v->chart, 8, th, ph, 0, ex, ev);
+        for (int q = 0; q < 8; q++) {
+            sh_surf_point a;
+            patch_eval(T, pts[q][0] * bt, pts[q][1] * bp, &a);
+            double d[3] = {a.x[0] - ex[q].x[0], a.x[1] - ex[q].x[1], a.x[2] - ex[q].x[2]};
+            e = fmax(e, norm(d));
+        }
+        v->terr = 2 * e + 1e-13 * ix->size;
+        if (!(v->terr <= PATCH_MAXERR * ix->size))
+            v->terr = 0;
+    }
+    rc = 0;
+out:
+    free(F[0]);
+    free(F[1]);
+    free(G);
+    free(Fp);
+    return rc;
+}
+
 static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
 {
     const double ht = 0.5 * M_PI / NG, hp = M_PI / NG;
@@ -336,6 +572,8 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
         }
         sh_shape_eval(s, v->chart, v->t, v->ph, 2, &v->sp, ev);
     }
+    if (build_patches(s, ix, ev))
+        return -1;
     /* blocks */
     for (int bi = 0; bi < NBL; bi++)
         for (int bj = 0; bj < NBL; bj++) {
@@ -346,6 +584,15 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
                     int k = (bi * BW + a) * NG + bj * BW + e;
                     ix->bvid[b * BV + q] = k;
                     ix->bhs[b * BV + q] = ix->hs[k];
+                    struct bcell *bc = &ix->bcells[b * BV + q];
+                    memset(bc, 0, sizeof *bc);
+                    memcpy(bc->n, ix->cells[k].n, sizeof bc->n);
+                    memcpy(bc->xt, ix->cells[k].xt, sizeof bc->xt);
+                    memcpy(bc->xp, ix->cells[k].xp, sizeof bc->xp);
+                    bc->nlo = ix->nlo[k];
+                    bc->nhi = ix->nhi[k];
+                    bc->rts = ix->rts[k];
+                    bc->r2s = ix->r2s[k];
                     for (int d = 0; d < 3; d++) {
                         ix->bv[3 * BV * b + d * BV + q] = ix->v[3 * k + d];
                         c[d] += ix->v[3 * k + d] / BV;
@@ -398,9 +645,11 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->rlo = malloc(NV * sizeof(double));
     ix->rhi = malloc(NV * sizeof(double));
     ix->vs = malloc(NV * sizeof *ix->vs);
+    ix->tay = malloc((size_t)NV * NTAY * 4 * sizeof(double));
+    ix->bcells = aligned_alloc(64, NV * sizeof *ix->bcells);
     if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
         !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
-        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs ||
+        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs || !ix->tay || !ix->bcells ||
         !ix->rlo || !ix->rhi)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
@@ -477,6 +726,8 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->rlo);
     free(ix->rhi);
     free(ix->vs);
+    free(ix->tay);
+    free(ix->bcells);
     free(ix);
 }
 
@@ -597,6 +848,7 @@ void sh_proj_opts_default(sh_proj_opts *o)
     o->sign_check = 1;
     o->multi_start = 0;
     o->basin_check = 1;
+    o->start_patch = 1;
 }
 
 void sh_proj_opts_paper(sh_proj_opts *o, int method)
@@ -609,6 +861,7 @@ void sh_proj_opts_paper(sh_proj_opts *o, int method)
     o->sign_check = 0;
     o->multi_start = 0;
     o->basin_check = 0;
+    o->start_patch = 0;
 }
 
 /* ---- helpers ---------------------------------------------------------------*/
@@ -767,14 +1020,28 @@ static int tr_step(double E, double F, double G, double H00, double H01,
  * iterate, or the first-order landing point of a full Newton step from it,
  * is within sqrt(cap2) (sqrt(cap2) / 2) of one of the nfeet feet already
  * found (*captured, if not NULL, is then set to 1). */
+static inline double wrap_pi(double v)
+{
+    return v > M_PI ? v - 2 * M_PI : v < -M_PI ? v + 2 * M_PI : v;
+}
+
+/* the start patch of vertex k, unless the options turn patches off */
+#define PATCH_OF(ix, k, o) ((o)->start_patch ? (ix)->tay + (size_t)(k) * NTAY * 4 : NULL)
+
 static int newton_run(const sh_shape *s, const double p[3], int chart,
                       double t, double ph, const sh_surf_point *sp0,
+                      const double *tay, double terr,
                       const sh_proj_opts *o, double scale, double stop_above,
                       const double (*feet)[3], int nfeet, double cap2,
                       sh_proj_result *r, sh_eval_ws *ev, int *captured)
 {
     sh_surf_point sp, tr;
-    int it = 0, conv = 0, abandoned = 0;
+    int it = 0, conv = 0, abandoned = 0, nev = 0;
+    /* start patch (tay, about the start (t0, p0) of sp0): the steps run on
+     * it until its residual reaches its own error (terr), then on the exact
+     * surface; sp never leaves the patch phase holding patch data */
+    int onpatch = sp0 && tay && terr > 0;
+    const double t0 = t, p0 = ph, pbt = PATCH_BOX * 0.5 * M_PI / NG, pbp = PATCH_BOX * M_PI / NG;
     double merr = INFINITY;     /* |actual - predicted| decrease of the last step */
     const double fstop = stop_above < INFINITY ? 0.5 * stop_above * stop_above : INFINITY;
     const double tol = o->tol * scale;
@@ -805,7 +1072,9 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             t = t2;
             ph = p2;
             sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            nev++;
             order1 = 0;
+            onpatch = 0;
             for (int c = 0; c < 3; c++)
                 rv[c] = sp.x[c] - p[c];
             f = 0.5 * dot(rv, rv);
@@ -816,6 +1085,41 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         /* tangential residual |P_T (x - p)| = sqrt(g^T (J^T J)^-1 g) */
         double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
         double tn = sqrt(pos_or(tn2, 0));
+        /* an iterate within the capture radius of a known foot: converging
+         * to it (on the patch too: its error is far below the radius) */
+        int cap = 0;
+        for (int q = 0; q < nfeet && !cap; q++) {
+            double dx = sp.x[0] - feet[q][0], dy = sp.x[1] - feet[q][1], dz = sp.x[2] - feet[q][2];
+            cap = dx * dx + dy * dy + dz * dz <= cap2;
+        }
+        if (cap) {
+            abandoned = 1;
+            if (captured)
+                *captured = 1;
+            break;
+        }
+        if (onpatch && (tn <= 2 * terr || tn <= tol || it >= o->max_iter)) {
+            /* the patch's own accuracy reached: on to the exact surface,
+             * with a trust radius that admits the correcting step (the
+             * patch phase may have shrunk it far below the exact
+             * residual, which for far points is |x - p| times the patch's
+             * derivative error: stagnation at 6e-6 size, far query 79953
+             * of the bench's grain 20001) */
+            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            nev++;
+            onpatch = 0;
+            tn_prev = INFINITY;
+            for (int c = 0; c < 3; c++)
+                rv[c] = sp.x[c] - p[c];
+            f = 0.5 * dot(rv, rv);
+            {
+                double E1 = dot(sp.xt, sp.xt), F1 = dot(sp.xt, sp.xp), G1 = dot(sp.xp, sp.xp);
+                double h0 = dot(rv, sp.xt), h1 = dot(rv, sp.xp), dt1 = E1 * G1 - F1 * F1;
+                double tx = dt1 > 0 ? sqrt(pos_or((G1 * h0 * h0 - 2 * F1 * h0 * h1 + E1 * h1 * h1) / dt1, 0)) : 0;
+                trust = fmax(trust, 10 * tx);
+            }
+            continue;
+        }
         if (tn <= tol) {
             conv = 1;
             break;
@@ -831,15 +1135,10 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
                H11 = G + dot(rv, sp.xpp);
         double d0, d1, pred;
         int pd = tr_step(E, F, G, H00, H01, H11, g0, g1, trust, &d0, &d1, &pred);
-        int cap = 0;
-        for (int q = 0; q < nfeet && !cap; q++) {
-            double dx = sp.x[0] - feet[q][0], dy = sp.x[1] - feet[q][1], dz = sp.x[2] - feet[q][2];
-            cap = dx * dx + dy * dy + dz * dz <= cap2;
-        }
-        if (cap || (pd && f - pred - merr >= fstop)) {
+        /* on the patch, f and the model are off by up to |x - p| terr */
+        double pmarg = onpatch ? 2 * sqrt(2 * f) * terr + terr * terr : 0;
+        if (pd && f - pred - merr - pmarg >= fstop) {
             abandoned = 1;
-            if (captured)
-                *captured = cap;
             break;
         }
         double sl = sqrt(pos_or(E * d0 * d0 + 2 * F * d0 * d1 + G * d1 * d1, 0));
@@ -876,6 +1175,17 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         }
         double t2 = t + d0, p2 = ph + d1;
         canon(&t2, &p2);
+        if (onpatch && !(fabs(t2 - t0) <= pbt && fabs(wrap_pi(p2 - p0)) <= pbp)) {
+            /* the step leaves the patch: the exact surface here first */
+            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            nev++;
+            onpatch = 0;
+            tn_prev = INFINITY;
+            for (int c = 0; c < 3; c++)
+                rv[c] = sp.x[c] - p[c];
+            f = 0.5 * dot(rv, rv);
+            continue;
+        }
         /* in the quadratic regime (residuals r_k with r_k / r_{k-1}^2 =
          * K), a full Newton step predicted to land below the tolerance
          * needs only first derivatives there (the convergence test and the
@@ -883,8 +1193,14 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
          * derivatives are evaluated before the next step.  Measured
          * (callgrind, 2000 queries of the mix, tol 1e-10): 132.3M -> 129.5M
          * instructions, the same answers; a tenth of the tolerance: 129.8M */
-        int o1 = pd && sl < trust && tn_prev < INFINITY && tn * (tn / tn_prev) * (tn / tn_prev) <= 1.0 * tol;
-        sh_shape_eval(s, chart, t2, p2, o1 ? 1 : 2, &tr, ev);
+        int o1 = !onpatch && pd && sl < trust && tn_prev < INFINITY &&
+                 tn * (tn / tn_prev) * (tn / tn_prev) <= 1.0 * tol;
+        if (onpatch) {
+            patch_eval(tay, t2 - t0, wrap_pi(p2 - p0), &tr);
+        } else {
+            sh_shape_eval(s, chart, t2, p2, o1 ? 1 : 2, &tr, ev);
+            nev++;
+        }
         it++;
         double r2[3] = {tr.x[0] - p[0], tr.x[1] - p[1], tr.x[2] - p[2]};
         double f2 = 0.5 * dot(r2, r2), ared = f - f2;
@@ -913,11 +1229,22 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             }
         }
     }
+    if (onpatch && !abandoned) {
+        /* left on the patch (iteration cap, stagnation): the exact surface
+         * for the answer and its certificate */
+        sh_shape_eval(s, chart, t, ph, 1, &sp, ev);
+        nev++;
+        double rr[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
+        double E = dot(sp.xt, sp.xt), F = dot(sp.xt, sp.xp), G = dot(sp.xp, sp.xp);
+        double g0 = dot(rr, sp.xt), g1 = dot(rr, sp.xp), det = E * G - F * F;
+        double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
+        conv = tn2 <= tol * tol;
+    }
     r->chart = chart;
     r->theta = t;
     r->phi = ph;
     r->iter = it;
-    r->evals = it + reeval;
+    r->evals = nev + reeval;
     r->starts = 1;
     r->converged = conv;
     if (abandoned) {
@@ -930,10 +1257,11 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
 
 static int newton_local(const sh_shape *s, const double p[3], int chart,
                         double t, double ph, const sh_surf_point *sp0,
-                        const sh_proj_opts *o, double scale,
-                        sh_proj_result *r, sh_eval_ws *ev)
+                        const double *tay, double terr, const sh_proj_opts *o,
+                        double scale, sh_proj_result *r, sh_eval_ws *ev)
 {
-    return newton_run(s, p, chart, t, ph, sp0, o, scale, INFINITY, NULL, 0, 0, r, ev, NULL);
+    return newton_run(s, p, chart, t, ph, sp0, tay, terr, o, scale, INFINITY, NULL, 0, 0,
+                      r, ev, NULL);
 }
 
 /* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
@@ -1220,7 +1548,7 @@ static int global_search(const sh_shape *s, const sh_proj_index *ix,
         if (lb >= best - eps)
             continue;
         if (norm(wv) < best - eps) {
-            newton_local(s, p, 0, c.t, c.p, NULL, o, scale, &tr, w->ev);
+            newton_local(s, p, 0, c.t, c.p, NULL, NULL, 0, o, scale, &tr, w->ev);
             total_iter += tr.iter;
             if (fabs(tr.dist) < best && tr.converged) {
                 best = fabs(tr.dist);
@@ -1280,7 +1608,7 @@ int sh_project_point_from(const sh_shape *s, const double p[3], int chart,
         return rc;
     double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
     if (o->method == SH_PROJ_NEWTON)
-        return newton_local(s, p, chart ? 1 : 0, theta, phi, NULL, o, scale, r, w->ev);
+        return newton_local(s, p, chart ? 1 : 0, theta, phi, NULL, NULL, 0, o, scale, r, w->ev);
     return paper_local(s, p, chart ? 1 : 0, theta, phi, o, r, w->ev);
 }
 
@@ -1330,7 +1658,7 @@ static void multi_start(const sh_shape *s, const sh_proj_index *ix,
             break;
         sh_proj_result tr;
         double t = vtheta(pick / NG), ph = vphi(pick % NG);
-        newton_local(s, p, 0, t, ph, NULL, o, scale, &tr, w->ev);
+        newton_local(s, p, 0, t, ph, NULL, NULL, 0, o, scale, &tr, w->ev);
         total += tr.iter;
         ADD_DIR(t, ph);
         {
@@ -1443,7 +1771,7 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
                         int v0, sh_proj_result *r, sh_proj_ws *w)
 {
     const double ht0 = 0.5 * M_PI / NG, hp0 = M_PI / NG, eps = 1e-11 * scale;
-    int done[3 * RUN_MAX + 3], nd = 0, nl = 0, total = r->iter, runs = 0;
+    int done[3 * RUN_MAX + 3], nd = 0, nl = 0, total = r->evals, runs = 0;
     double best = r->converged ? fabs(r->dist) : INFINITY;
     double feet[RUN_MAX + 1][3];
     int nft = 0;
@@ -1483,22 +1811,22 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
                 continue;
             int k = id[q];
             double wv[3] = {x[q] - p[0], y[q] - p[1], z[q] - p[2]};
-            const root_cell *rc = &ix->cells[k];
+            const struct bcell *rc = &ix->bcells[BV * b + q];
             /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
              * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away
              * from p), its tangential part is at least the distance of the
              * parallelogram's projection less rts */
             double hn = dot(wv, rc->n);
-            double nb = hn + ix->nlo[k] > 0 ? hn + ix->nlo[k]
-                      : hn + ix->nhi[k] < 0 ? -(hn + ix->nhi[k]) : 0;
+            double nb = hn + rc->nlo > 0 ? hn + rc->nlo
+                      : hn + rc->nhi < 0 ? -(hn + rc->nhi) : 0;
             if (nb >= best - eps)
                 continue;
             double bd = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0);
-            double tb = sqrt(pos_or(bd * bd - hn * hn, 0)) - ix->rts[k];
+            double tb = sqrt(pos_or(bd * bd - hn * hn, 0)) - rc->rts;
             double lb = tb > 0 ? sqrt(nb * nb + tb * tb) : nb;
             /* the seeds' order and local minima use the ball bound (measured
              * 5 % fewer evaluations than ordering by the tighter one) */
-            double lb0 = bd - ix->r2s[k];
+            double lb0 = bd - rc->r2s;
             if (lb >= best - eps || lb0 >= best - eps)
                 continue;
             w->lbv[k] = lb0;
@@ -1567,16 +1895,17 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             sh_proj_result tr;
             int captured = 0;
             if (sub < 0)
-                newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, best - eps,
+                newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, k, o),
+                           vs->terr, o, scale, best - eps,
                            (const double (*)[3])feet, nft, cr * cr, &tr, w->ev, &captured);
             else
                 newton_run(s, p, 0, vtheta(k / NG) + (sub & 1 ? 0.5 : -0.5) * ht0,
-                           vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL, o, scale,
+                           vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL, NULL, 0, o,
+                           scale,
                            best - eps, (const double (*)[3])feet, nft, cr * cr, &tr, w->ev,
                            &captured);
             runs++;
-            total += tr.iter + (sub >= 0);
-            tr.evals = tr.iter;
+            total += tr.evals + (sub >= 0);
             if (tr.converged) {
                 done[nd++] = foot_cell(&tr);
                 memcpy(feet[nft++], tr.foot, sizeof feet[0]);
@@ -1653,12 +1982,12 @@ int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
     if (o->method == SH_PROJ_NEWTON) {
         if (ix) {
             const struct vstart *vs = &ix->vs[v];
-            newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, o, scale, r, w->ev);
+            newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, v, o), vs->terr,
+                         o, scale, r, w->ev);
         } else {
-            newton_local(s, p, 0, t0, p0, NULL, o, scale, r, w->ev);
+            newton_local(s, p, 0, t0, p0, NULL, NULL, 0, o, scale, r, w->ev);
         }
         r->starts = 1;
-        r->evals = r->iter;
         if (ix && o->basin_check && !o->global) {
             if (o->start == SH_PROJ_START_SCAN)
                 nearest_blocks(ix, p, w->lbc, NULL);

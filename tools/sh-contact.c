@@ -24,6 +24,7 @@ typedef struct contact_opts {
     int max_iter;
     int global;
     int no_basin;       /* --no-basin-check */
+    int no_patch;       /* --no-start-patch */
     int shape;          /* --shape I */
     int bench51;        /* --bench-5.1 */
     long npoints;       /* --points N (bench) */
@@ -39,7 +40,7 @@ typedef struct contact_opts {
     long frame;         /* --frame K (trajectory; -1: the last) */
 } contact_opts;
 
-enum { OPT_METHOD = CLI_OPT_TOOL, OPT_TOL, OPT_MAXIT, OPT_GLOBAL, OPT_NOBASIN, OPT_SHAPE,
+enum { OPT_METHOD = CLI_OPT_TOOL, OPT_TOL, OPT_MAXIT, OPT_GLOBAL, OPT_NOBASIN, OPT_NOPATCH, OPT_SHAPE,
        OPT_BENCH51, OPT_POINTS, OPT_HIST, OPT_SHAPEB, OPT_POSEA, OPT_POSEB, OPT_DCONTACT,
        OPT_MAXPEN, OPT_ONESIDED, OPT_NOWALLS, OPT_FRAME };
 
@@ -100,6 +101,9 @@ static const char help[] =
 "      --no-basin-check  newton: skip the basin check after the local run\n"
 "                      (2x faster; 0.5-1.5 % of queries then end in a\n"
 "                      non-global basin, none of 900,000 with the check)\n"
+"      --no-start-patch  newton: every step on the exact surface (default:\n"
+"                      the first steps on a vertex's Taylor patch; the same\n"
+"                      answers, ~25 % fewer surface evaluations)\n"
 "      --shape I       which shape of the file (default 0)\n"
 "      --bench-5.1     run the paper's Sec. 5.1 experiment\n"
 "      --points N      bench: points per sphere (default 1000)\n"
@@ -124,6 +128,7 @@ static const struct option contact_long[] = {
     {"max-iter", required_argument, NULL, OPT_MAXIT},
     {"global", no_argument, NULL, OPT_GLOBAL},
     {"no-basin-check", no_argument, NULL, OPT_NOBASIN},
+    {"no-start-patch", no_argument, NULL, OPT_NOPATCH},
     {"shape", required_argument, NULL, OPT_SHAPE},
     {"bench-5.1", no_argument, NULL, OPT_BENCH51},
     {"points", required_argument, NULL, OPT_POINTS},
@@ -208,6 +213,9 @@ static int handle(cli_common *c, int id, const char *arg, void *ctx)
     case OPT_NOBASIN:
         o->no_basin = 1;
         return 0;
+    case OPT_NOPATCH:
+        o->no_patch = 1;
+        return 0;
     case OPT_SHAPE:
         if ((rc = cli_parse_long(c, "--shape", arg, 0, 1000000, &v)))
             return rc;
@@ -268,6 +276,8 @@ static void make_opts(const contact_opts *co, sh_proj_opts *o)
     o->global = co->global;
     if (co->no_basin)
         o->basin_check = 0;
+    if (co->no_patch)
+        o->start_patch = 0;
 }
 
 /* Load shape `index` of an shdda HDF5 file; caller frees with

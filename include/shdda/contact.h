@@ -79,12 +79,20 @@ typedef struct sh_proj_opts {
                        minimum of the bound and holds neither the start nor a
                        foot already found (sampled, not rigorous: see
                        docs/CONTACT.md "Basin check") */
+    int start_patch;/* Newton with an index: 1 (default) = the first steps
+                       of a run from a vertex on that vertex's degree-6
+                       Taylor patch of the surface (exact Fourier-derived
+                       coefficients, sampled error bound), the last ones on
+                       the exact surface: the same answers for fewer full
+                       evaluations (docs/CONTACT.md "Start patches");
+                       0 = every step on the exact surface */
 } sh_proj_opts;
 
 /* Defaults: method NEWTON, tol 1e-12, max_iter 30, global 0, stop INCREMENT,
- * start INDEX, sign_check 1, multi_start 0, basin_check 1.
+ * start INDEX, sign_check 1, multi_start 0, basin_check 1, start_patch 1.
  * sh_proj_opts_paper: the paper's setting for `method`: tol 1e-5 rad,
- * max_iter 50, start SCAN, sign_check 0, multi_start 0, basin_check 0. */
+ * max_iter 50, start SCAN, sign_check 0, multi_start 0, basin_check 0,
+ * start_patch 0. */
 void sh_proj_opts_default(sh_proj_opts *o);
 void sh_proj_opts_paper(sh_proj_opts *o, int method);
 
@@ -94,15 +102,17 @@ typedef struct sh_proj_result {
     double dist;        /* signed distance |p - foot|, < 0 inside */
     double theta, phi;  /* foot parameters in chart `chart` */
     int chart;          /* 0 or 1 */
-    int iter;           /* iterations of the local run that produced the
+    int iter;           /* iterations (Newton steps, those on a start patch
+                           included) of the local run that produced the
                            foot (global: total over all runs) */
     int converged;      /* 1 if the stop rule was met within max_iter */
     double grad_norm;   /* certificate: sqrt(((p-x).xt)^2/E + ((p-x).xp)^2/G)
                            i.e. the tangential part of p - foot (length unit);
                            0 at an exact critical point */
     int starts;         /* local runs made (1 + basin-check restarts) */
-    int evals;          /* surface evaluations of all local runs (= iter
-                           with one run; global mode: as iter) */
+    int evals;          /* exact surface evaluations of all local runs
+                           (start patches: fewer than iter; global mode:
+                           as iter) */
 } sh_proj_result;
 
 /* Per-shape index over the body-frame 65 x 65 vertices (+ cell bounds for

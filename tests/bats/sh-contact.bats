@@ -106,6 +106,29 @@ PY
     assert_output --partial "ok"
 }
 
+@test "sh-contact --no-start-patch: the same feet as the default's patch starts" {
+    grain
+    # both end on the exact surface at tangential residual <= 1e-12 size
+    # (the default tol), so feet agree to ~1e-12 x 170 and distances too;
+    # the iteration counts differ (patch steps are counted), so some must
+    "$PYTHON" -c '
+import numpy as np
+rng = np.random.default_rng(12)
+np.savetxt("p.tsv", rng.uniform(-220, 220, (2000, 3)))'
+    "$SH_BIN/sh-contact" g.h5 p.tsv -o a.tsv
+    "$SH_BIN/sh-contact" --no-start-patch g.h5 p.tsv -o b.tsv
+    run "$PYTHON" - <<'PY'
+import numpy as np
+a = np.loadtxt("a.tsv"); b = np.loadtxt("b.tsv")
+assert np.all(a[:, 8] == 1) and np.all(b[:, 8] == 1)
+assert np.abs(a[:, 3] - b[:, 3]).max() <= 1e-9 * 170, np.abs(a[:, 3] - b[:, 3]).max()
+assert np.abs(a[:, 0:3] - b[:, 0:3]).max() <= 1e-6 * 170, np.abs(a[:, 0:3] - b[:, 0:3]).max()
+assert np.any(a[:, 7] != b[:, 7])
+print("ok")
+PY
+    assert_output --partial "ok"
+}
+
 @test "pipelines/paper-5.1-closest-points.sh runs (reduced)" {
     run "$REPO_ROOT/pipelines/paper-5.1-closest-points.sh" out 50
     assert_success

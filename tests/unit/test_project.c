@@ -60,15 +60,17 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     double *buf = malloc(128 * 256 * sizeof(double)), sites[3 * 100], foot[3];
     int ns = ref_concave_sites(s, sites, 100);
     unsigned long long st = seed;
-    sh_proj_opts o, og, o0;
+    sh_proj_opts o, og, o0, onp;
     sh_proj_opts_default(&o);
     og = o;
     og.global = 1;
     o0 = o;
     o0.basin_check = 0;
+    onp = o;
+    onp.start_patch = 0;
     int nconv = 0, maxit = 0, wrong = 0, wrong0 = 0, gbad = 0, gunc = 0, ng = 0, sbad = 0,
-        nrep = 0;
-    long sumit = 0, sumev = 0;
+        nrep = 0, npdiff = 0;
+    long sumit = 0, sumev = 0, sumev_np = 0;
     double maxe_g = 0;
     for (size_t i = 0; i < n; i++) {
         double p[3];
@@ -81,8 +83,19 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
         sumit += r.iter;
         maxit = r.iter > maxit ? r.iter : maxit;
         sumev += r.evals;
-        CHECK(r.evals >= r.iter && r.starts >= 1, "evals %d iter %d starts %d", r.evals, r.iter,
-              r.starts);
+        /* iter counts Newton steps on the start patch and the surface, evals
+         * exact evaluations: a run that stepped ends on the surface */
+        CHECK((r.iter == 0 || r.evals >= 1) && r.starts >= 1, "evals %d iter %d starts %d",
+              r.evals, r.iter, r.starts);
+        {   /* without the start patches: the same foot (both to tol 1e-12
+             * r_max; distances then agree to ~1e-12 r_max), every step an
+             * evaluation */
+            sh_proj_result rn;
+            CHECK(sh_project_point(s, ix, p, &onp, &rn, w) == SH_OK, "project");
+            CHECK(rn.evals >= rn.iter, "no patch: evals %d iter %d", rn.evals, rn.iter);
+            npdiff += !(fabs(rn.dist - r.dist) <= 1e-11 * s->mass.r_max);
+            sumev_np += rn.evals;
+        }
         /* a verified surface point closer than the grid reference: the
          * reference missed a narrow basin (proj_ref.h) */
         nrep += ref_repair(s, p, r.chart, r.theta, r.phi, r.dist, &dref, ev);
@@ -130,17 +143,24 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
      * before the one-sided bound and the early capture): a bar of 8 catches
      * a check that stops abandoning or skipping (Newton alone: ~3.7) */
     CHECK((double)sumev / n <= 8.0, "mean evaluations %.2f", (double)sumev / n);
+    /* start patches: the same answers (to the tolerance), fewer exact
+     * evaluations (measured 4.73 against 6.41 and 3.56 against 4.68 on
+     * these sets, 2026-12-20): a patch phase that stopped saving would
+     * show as no drop */
+    CHECK(npdiff == 0, "%d of %zu distances differ with and without start patches", npdiff, n);
+    CHECK(sumev * 10 <= sumev_np * 9, "start patches: %ld evaluations against %ld without",
+          sumev, sumev_np);
     CHECK(sbad == 0, "%d inside points with a non-negative distance", sbad);
     /* global: every point within 1e-10 x size of the reference */
     CHECK(gbad == 0, "global: %d of %d off (max err %.3g)", gbad, ng, maxe_g);
     /* certification can hit the cell cap on near-flat distance fields
      * (docs/CONTACT.md, weak points): tolerated for at most 1 in 20 */
     CHECK(gunc * 20 <= ng, "global: %d of %d not certified", gunc, ng);
-    printf("# %s: converged %d/%zu, mean it %.2f, max it %d, mean evals %.2f, wrong basin %d "
-           "(without the check %d), global max err %.2e, uncertified %d/%d, reference "
-           "repaired %d\n",
-           s->name, nconv, n, (double)sumit / n, maxit, (double)sumev / n, wrong, wrong0, maxe_g,
-           gunc, ng, nrep);
+    printf("# %s: converged %d/%zu, mean it %.2f, max it %d, mean evals %.2f (%.2f without "
+           "start patches), wrong basin %d (without the check %d), global max err %.2e, "
+           "uncertified %d/%d, reference repaired %d\n",
+           s->name, nconv, n, (double)sumit / n, maxit, (double)sumev / n, (double)sumev_np / n,
+           wrong, wrong0, maxe_g, gunc, ng, nrep);
     free(buf);
     sh_proj_ws_free(w);
     sh_eval_ws_free(ev);
