@@ -1030,23 +1030,27 @@ static inline double wrap_pi(double v)
 
 static int newton_run(const sh_shape *s, const double p[3], int chart,
                       double t, double ph, const sh_surf_point *sp0,
-                      const double *tay, double terr,
+                      const double *tay, double terr, double tc, double pc,
                       const sh_proj_opts *o, double scale, double stop_above,
                       const double (*feet)[3], int nfeet, double cap2,
                       sh_proj_result *r, sh_eval_ws *ev, int *captured)
 {
     sh_surf_point sp, tr;
     int it = 0, conv = 0, abandoned = 0, nev = 0;
-    /* start patch (tay, about the start (t0, p0) of sp0): the steps run on
+    /* start patch (tay, about (tc, pc) in this chart: the vertex's start;
+     * without sp0 the run starts on the patch at (t, ph)): the steps run on
      * it until its residual reaches its own error (terr), then on the exact
      * surface; sp never leaves the patch phase holding patch data */
-    int onpatch = sp0 && tay && terr > 0;
-    const double t0 = t, p0 = ph, pbt = PATCH_BOX * 0.5 * M_PI / NG, pbp = PATCH_BOX * M_PI / NG;
+    int onpatch = tay && terr > 0;
+    const double t0 = tc, p0 = pc, pbt = PATCH_BOX * 0.5 * M_PI / NG, pbp = PATCH_BOX * M_PI / NG;
     double merr = INFINITY;     /* |actual - predicted| decrease of the last step */
     const double fstop = stop_above < INFINITY ? 0.5 * stop_above * stop_above : INFINITY;
     const double tol = o->tol * scale;
     if (sp0) {
         sp = *sp0;
+    } else if (onpatch) {
+        canon(&t, &ph);
+        patch_eval(tay, t - t0, wrap_pi(ph - p0), &sp);
     } else {
         canon(&t, &ph);
         if (sin(t) < POLE_SIN) {
@@ -1260,8 +1264,8 @@ static int newton_local(const sh_shape *s, const double p[3], int chart,
                         const double *tay, double terr, const sh_proj_opts *o,
                         double scale, sh_proj_result *r, sh_eval_ws *ev)
 {
-    return newton_run(s, p, chart, t, ph, sp0, tay, terr, o, scale, INFINITY, NULL, 0, 0,
-                      r, ev, NULL);
+    return newton_run(s, p, chart, t, ph, sp0, tay, terr, t, ph, o, scale, INFINITY, NULL, 0,
+                      0, r, ev, NULL);
 }
 
 /* ---- paper methods (Eq. 43-52), chart 0 ----------------------------------*/
@@ -1891,21 +1895,25 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
         const struct vstart *vs = &ix->vs[k];
         const double cr = CAPTURE * ix->hs[k];
         const int split = ix->r2s[k] > MODEL_R2S * best && w->lbv[k] + ix->r2s[k] < best - eps;
+        const int qpatch = o->start_patch && vs->chart == 0 && vs->terr > 0;
         for (int sub = -1; sub < (split ? 4 : 0) && runs < RUN_MAX; sub++) {
             sh_proj_result tr;
             int captured = 0;
             if (sub < 0)
                 newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, k, o),
-                           vs->terr, o, scale, best - eps,
+                           vs->terr, vs->t, vs->ph, o, scale, best - eps,
                            (const double (*)[3])feet, nft, cr * cr, &tr, w->ev, &captured);
             else
+                /* from the vertex's patch where it is on chart 0 (the
+                 * quarter centres lie inside its box) */
                 newton_run(s, p, 0, vtheta(k / NG) + (sub & 1 ? 0.5 : -0.5) * ht0,
-                           vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL, NULL, 0, o,
-                           scale,
+                           vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL,
+                           qpatch ? PATCH_OF(ix, k, o) : NULL, qpatch ? vs->terr : 0, vs->t,
+                           vs->ph, o, scale,
                            best - eps, (const double (*)[3])feet, nft, cr * cr, &tr, w->ev,
                            &captured);
             runs++;
-            total += tr.evals + (sub >= 0);
+            total += tr.evals + (sub >= 0 && !qpatch);
             if (tr.converged) {
                 done[nd++] = foot_cell(&tr);
                 memcpy(feet[nft++], tr.foot, sizeof feet[0]);
