@@ -1020,6 +1020,15 @@ static int tr_step(double E, double F, double G, double H00, double H01,
  * iterate, or the first-order landing point of a full Newton step from it,
  * is within sqrt(cap2) (sqrt(cap2) / 2) of one of the nfeet feet already
  * found (*captured, if not NULL, is then set to 1). */
+/* tangential residual |P_T (x - p)| = sqrt(g^T (J^T J)^-1 g), rv = x - p */
+static inline double tan_resid(const sh_surf_point *sp, const double rv[3])
+{
+    double E = dot(sp->xt, sp->xt), F = dot(sp->xt, sp->xp), G = dot(sp->xp, sp->xp);
+    double g0 = dot(rv, sp->xt), g1 = dot(rv, sp->xp), det = E * G - F * F;
+    double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
+    return sqrt(pos_or(tn2, 0));
+}
+
 static inline double wrap_pi(double v)
 {
     return v > M_PI ? v - 2 * M_PI : v < -M_PI ? v + 2 * M_PI : v;
@@ -1116,12 +1125,9 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             for (int c = 0; c < 3; c++)
                 rv[c] = sp.x[c] - p[c];
             f = 0.5 * dot(rv, rv);
-            {
-                double E1 = dot(sp.xt, sp.xt), F1 = dot(sp.xt, sp.xp), G1 = dot(sp.xp, sp.xp);
-                double h0 = dot(rv, sp.xt), h1 = dot(rv, sp.xp), dt1 = E1 * G1 - F1 * F1;
-                double tx = dt1 > 0 ? sqrt(pos_or((G1 * h0 * h0 - 2 * F1 * h0 * h1 + E1 * h1 * h1) / dt1, 0)) : 0;
+            double tx = tan_resid(&sp, rv);
+            if (isfinite(tx))
                 trust = fmax(trust, 10 * tx);
-            }
             continue;
         }
         if (tn <= tol) {
@@ -1239,10 +1245,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         sh_shape_eval(s, chart, t, ph, 1, &sp, ev);
         nev++;
         double rr[3] = {sp.x[0] - p[0], sp.x[1] - p[1], sp.x[2] - p[2]};
-        double E = dot(sp.xt, sp.xt), F = dot(sp.xt, sp.xp), G = dot(sp.xp, sp.xp);
-        double g0 = dot(rr, sp.xt), g1 = dot(rr, sp.xp), det = E * G - F * F;
-        double tn2 = det > 0 ? (G * g0 * g0 - 2 * F * g0 * g1 + E * g1 * g1) / det : INFINITY;
-        conv = tn2 <= tol * tol;
+        conv = tan_resid(&sp, rr) <= tol;
     }
     r->chart = chart;
     r->theta = t;

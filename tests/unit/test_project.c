@@ -366,6 +366,34 @@ static void test_radial_signs(void)
     radial_signs_on(g2, 32);
 }
 
+/* Query 79953 of the bench's 10^5 for grain 20001 (a far point, 85 sizes
+ * away): its run converges on the start patch, and the exact phase that
+ * follows starts with the exact residual |x - p| x (patch derivative error)
+ * = 1.4e-3 while the patch phase had shrunk the trust radius to 2.7e-6; at
+ * f ~ 1.7e8 the rounding of f then rejected every step (18 iterations, not
+ * converged, and the basin check replaced it with a worse foot).  Fixed by
+ * raising the trust radius to 10x the exact residual at the switch. */
+static void test_far_patch_switch(void)
+{
+    sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
+    sh_proj_ws *w = sh_proj_ws_alloc(g1->N);
+    const double p[3] = {-1018.0979479272986, -5063.9310718803536, 17691.988067155115};
+    sh_proj_opts o, on;
+    sh_proj_opts_default(&o);
+    on = o;
+    on.start_patch = 0;
+    sh_proj_result r, rn;
+    CHECK(sh_project_point(g1, ix, p, &o, &r, w) == SH_OK, "project");
+    CHECK(sh_project_point(g1, ix, p, &on, &rn, w) == SH_OK, "project");
+    CHECK(r.converged && rn.converged, "converged %d (no patch %d)", r.converged, rn.converged);
+    /* both to the default tol 1e-12 r_max on the same foot: equal to ~1e-12 */
+    CHECK(fabs(r.dist - rn.dist) <= 1e-10 * g1->mass.r_max, "dist %.12g against %.12g", r.dist,
+          rn.dist);
+    CHECK(r.iter <= 15, "iterations %d", r.iter);
+    sh_proj_ws_free(w);
+    sh_proj_index_free(ix);
+}
+
 static void test_bad_args(void)
 {
     sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
@@ -399,6 +427,7 @@ int main(void)
     RUN(test_batch_threads);
     RUN(test_bad_args);
     RUN(test_radial_signs);
+    RUN(test_far_patch_switch);
     RUN(test_concave_cell_split);
     RUN(test_accuracy_20001);
     RUN(test_accuracy_az);
