@@ -43,6 +43,10 @@
 #define NTAY ((TD + 1) * (TD + 2) / 2)
 #define PATCH_BOX 1.5       /* patch valid for |dt| <= 1.5 ht0, |dp| <= 1.5 hp0 */
 #define PATCH_MAXERR 1e-4   /* no patch where its sampled error exceeds this x size */
+#define PATCH_NMAX 21       /* no patches above this degree: their error grows like
+                               (N h)^7; with 1e-4 size as the limit, N = 21 left 15 %,
+                               N = 25 54 % and N = 31 77 % of the vertices without one
+                               (grain 20001), for a build 3-10x longer */
 
 
 /* ---- small vector helpers ---------------------------------------------*/
@@ -454,6 +458,11 @@ static void patch_coefs(const double *Fre, const double *Fim, int M, double t0,
  * validity box (a Taylor remainder grows outwards), x 2. */
 static int build_patches(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
 {
+    if (s->N > PATCH_NMAX) {
+        for (int k = 0; k < NV; k++)
+            ix->vs[k].terr = 0;
+        return 0;
+    }
     const int M = 2 * s->N + 2;
     double complex *F[2] = {malloc((size_t)M * M * 3 * sizeof(double complex)),
                             malloc((size_t)M * M * 3 * sizeof(double complex))};

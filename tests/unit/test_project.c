@@ -394,6 +394,40 @@ static void test_far_patch_switch(void)
     sh_proj_index_free(ix);
 }
 
+/* Above degree 21 no start patches are built (most would exceed their error
+ * limit): the default then runs exactly as with start_patch = 0, the same
+ * iterations and bits (with patches the iteration counts differ on most
+ * queries: patch steps are counted). */
+static void test_high_degree_no_patch(void)
+{
+    sh_shape *s = ref_load_anm(SAMPLE_OTTAWA("20001"), 30);
+    CHECK(s != NULL, "load");
+    if (!s)
+        return;
+    sh_proj_index *ix = sh_proj_index_alloc(s, NULL);
+    sh_proj_ws *w = sh_proj_ws_alloc(s->N);
+    sh_proj_opts o, on;
+    sh_proj_opts_default(&o);
+    on = o;
+    on.start_patch = 0;
+    unsigned long long st = 41;
+    int diff = 0;
+    for (int q = 0; q < 200; q++) {
+        double u[3], p[3], rho = s->mass.r_max * (0.3 + 1.2 * ref_u01(&st));
+        ref_dir(&st, u);
+        for (int k = 0; k < 3; k++)
+            p[k] = s->mass.centroid[k] + rho * u[k];
+        sh_proj_result r, rn;
+        sh_project_point(s, ix, p, &o, &r, w);
+        sh_project_point(s, ix, p, &on, &rn, w);
+        diff += r.iter != rn.iter || r.dist != rn.dist || r.evals != rn.evals;
+    }
+    CHECK(s->N > 21 && diff == 0, "N = %d: %d of 200 differ", s->N, diff);
+    sh_proj_ws_free(w);
+    sh_proj_index_free(ix);
+    sh_shape_free(s);
+}
+
 static void test_bad_args(void)
 {
     sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
@@ -428,6 +462,7 @@ int main(void)
     RUN(test_bad_args);
     RUN(test_radial_signs);
     RUN(test_far_patch_switch);
+    RUN(test_high_degree_no_patch);
     RUN(test_concave_cell_split);
     RUN(test_accuracy_20001);
     RUN(test_accuracy_az);
