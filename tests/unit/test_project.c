@@ -138,13 +138,14 @@ static void accuracy_on(const sh_shape *s, unsigned long long seed)
     CHECK(wrong == 0, "%d of %zu in a wrong basin (%d without the basin check)", wrong, n, wrong0);
     CHECK(wrong <= wrong0, "basin check: %d wrong, local alone %d", wrong, wrong0);
     /* cost: the basin check adds ~1 run per query, most abandoned after 1-2
-     * iterations (docs/CONTACT.md); measured mean evaluations 6.4 and 4.7 on
-     * these two sets, 5.8 on the bench's 20,000 (2026-12-20; 8.9 and 5.9
-     * before the one-sided bound and the early capture): a bar of 8 catches
-     * a check that stops abandoning or skipping (Newton alone: ~3.7) */
+     * iterations (docs/CONTACT.md); measured mean exact evaluations 6.4 and
+     * 4.7 on these two sets without start patches, 4.5 and 3.5 with them
+     * (8.9 and 5.9 before the one-sided bound and the early capture): a bar
+     * of 8 catches a check that stops abandoning or skipping (Newton alone:
+     * ~3.7 without patches) */
     CHECK((double)sumev / n <= 8.0, "mean evaluations %.2f", (double)sumev / n);
     /* start patches: the same answers (to the tolerance), fewer exact
-     * evaluations (measured 4.73 against 6.41 and 3.56 against 4.68 on
+     * evaluations (measured 4.47 against 6.42 and 3.49 against 4.70 on
      * these sets, 2026-12-20): a patch phase that stopped saving would
      * show as no drop */
     CHECK(npdiff == 0, "%d of %zu distances differ with and without start patches", npdiff, n);
