@@ -297,7 +297,7 @@ static inline double vphi(int j) { return 2.0 * M_PI * j / NG; }
  * so M = 2N + 2 samples per variable give its Fourier coefficients exactly
  * (to rounding), and from them every derivative at any point: the Taylor
  * coefficients of a patch about each vertex's start.  Newton runs its first
- * steps on the patch (~0.4k instead of ~5.5k instructions per evaluation at
+ * steps on the patch (~0.85k instead of ~5.5k instructions per evaluation at
  * N = 15) and finishes on the exact surface. */
 typedef double v4d __attribute__((vector_size(32)));
 
@@ -480,15 +480,18 @@ static int build_patches(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
     const double bt = PATCH_BOX * 0.5 * M_PI / NG, bp = PATCH_BOX * M_PI / NG;
     static const double pts[8][2] = {{-1, -1}, {-1, 1}, {1, -1}, {1, 1},
                                      {-1, 0}, {1, 0}, {0, -1}, {0, 1}};
-    double gt0[2] = {NAN, NAN};
+    double gt0 = NAN;   /* the chart-0 row t whose sums G holds (NaN: none) */
     for (int k = 0; k < NV; k++) {
         struct vstart *v = &ix->vs[k];
         double *T = ix->tay + (size_t)k * NTAY * 4;
-        /* chart-1 starts each have their own t0: a separate G cache */
-        patch_coefs(Fp + 2 * v->chart * (size_t)M * M * 3, Fp + (2 * v->chart + 1) * (size_t)M * M * 3,
-                    M, v->t, v->ph, G, &gt0[v->chart], T);
-        if (v->chart)
-            gt0[1] = NAN, gt0[0] = NAN;
+        const size_t pl = (size_t)M * M * 3;
+        if (v->chart) {     /* chart-1 starts each have their own t */
+            double none = NAN;
+            patch_coefs(Fp + 2 * pl, Fp + 3 * pl, M, v->t, v->ph, G, &none, T);
+            gt0 = NAN;
+        } else {            /* chart-0 starts share t along a grid row */
+            patch_coefs(Fp, Fp + pl, M, v->t, v->ph, G, &gt0, T);
+        }
         double e = 0, th[8], ph[8];
         sh_surf_point ex[8];
         for (int q = 0; q < 8; q++) {
