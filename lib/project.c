@@ -1041,6 +1041,17 @@ static inline double tan_resid(const sh_surf_point *sp, const double rv[3])
     return sqrt(pos_or(tn2, 0));
 }
 
+/* the exact order-2 surface point at (t, ph) into sp, rv = x - p, f */
+static inline void exact_at(const sh_shape *s, int chart, double t, double ph,
+                            const double p[3], sh_surf_point *sp, double rv[3],
+                            double *f, sh_eval_ws *ev)
+{
+    sh_shape_eval(s, chart, t, ph, 2, sp, ev);
+    for (int c = 0; c < 3; c++)
+        rv[c] = sp->x[c] - p[c];
+    *f = 0.5 * dot(rv, rv);
+}
+
 static inline double wrap_pi(double v)
 {
     return v > M_PI ? v - 2 * M_PI : v < -M_PI ? v + 2 * M_PI : v;
@@ -1130,13 +1141,10 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
              * residual, which for far points is |x - p| times the patch's
              * derivative error: stagnation at 6e-6 size, far query 79953
              * of the bench's grain 20001) */
-            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            exact_at(s, chart, t, ph, p, &sp, rv, &f, ev);
             nev++;
             onpatch = 0;
             tn_prev = INFINITY;
-            for (int c = 0; c < 3; c++)
-                rv[c] = sp.x[c] - p[c];
-            f = 0.5 * dot(rv, rv);
             double tx = tan_resid(&sp, rv);
             if (isfinite(tx))
                 trust = fmax(trust, 10 * tx);
@@ -1199,13 +1207,10 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         canon(&t2, &p2);
         if (onpatch && !(fabs(t2 - t0) <= pbt && fabs(wrap_pi(p2 - p0)) <= pbp)) {
             /* the step leaves the patch: the exact surface here first */
-            sh_shape_eval(s, chart, t, ph, 2, &sp, ev);
+            exact_at(s, chart, t, ph, p, &sp, rv, &f, ev);
             nev++;
             onpatch = 0;
             tn_prev = INFINITY;
-            for (int c = 0; c < 3; c++)
-                rv[c] = sp.x[c] - p[c];
-            f = 0.5 * dot(rv, rv);
             continue;
         }
         /* in the quadratic regime (residuals r_k with r_k / r_{k-1}^2 =
