@@ -1058,9 +1058,13 @@ static inline double wrap_pi(double v)
 }
 
 /* the start patch of vertex k, unless the options turn patches off */
+/* patch changes per run, and steps across two patches rejected, at most
+ * (then the exact surface) */
+#define NSWITCH 4
+#define NREJ 2
 #define PATCH_OF(ix, k, o) ((o)->start_patch ? (ix)->tay + (size_t)(k) * NTAY * 4 : NULL)
 
-static int newton_run(const sh_shape *s, const double p[3], int chart,
+static int newton_run(const sh_shape *s, const sh_proj_index *ix, const double p[3], int chart,
                       double t, double ph, const sh_surf_point *sp0,
                       const double *tay, double terr, double tc, double pc,
                       const sh_proj_opts *o, double scale, double stop_above,
@@ -1068,13 +1072,14 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
                       sh_proj_result *r, sh_eval_ws *ev, int *captured)
 {
     sh_surf_point sp, tr;
-    int it = 0, conv = 0, abandoned = 0, nev = 0;
+    int it = 0, conv = 0, abandoned = 0, nev = 0, nswitch = 0, nrej = 0;
     /* start patch (tay, about (tc, pc) in this chart: the vertex's start;
      * without sp0 the run starts on the patch at (t, ph)): the steps run on
      * it until its residual reaches its own error (terr), then on the exact
      * surface; sp never leaves the patch phase holding patch data */
     int onpatch = tay && terr > 0;
-    const double t0 = tc, p0 = pc, pbt = PATCH_BOX * 0.5 * M_PI / NG, pbp = PATCH_BOX * M_PI / NG;
+    double t0 = tc, p0 = pc;
+    const double pbt = PATCH_BOX * 0.5 * M_PI / NG, pbp = PATCH_BOX * M_PI / NG;
     double merr = INFINITY;     /* |actual - predicted| decrease of the last step */
     const double fstop = stop_above < INFINITY ? 0.5 * stop_above * stop_above : INFINITY;
     const double tol = o->tol * scale;
@@ -1205,13 +1210,36 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         }
         double t2 = t + d0, p2 = ph + d1;
         canon(&t2, &p2);
+        /* the patch the trial point is evaluated on: a step that leaves
+         * the current one goes on on the patch of the chart-0 vertex whose
+         * cell it lands in, where that has one (value and model then come
+         * from two patches, off by up to both errors, which the ratio test
+         * cannot tell from a bad step: after NREJ such steps rejected, or
+         * NSWITCH changes, the exact surface) */
+        const double *ntay = tay;
+        double nterr = terr, nt0 = t0, np0 = p0;
         if (onpatch && !(fabs(t2 - t0) <= pbt && fabs(wrap_pi(p2 - p0)) <= pbp)) {
-            /* the step leaves the patch: the exact surface here first */
-            exact_at(s, chart, t, ph, p, &sp, rv, &f, ev);
-            nev++;
-            onpatch = 0;
-            tn_prev = INFINITY;
-            continue;
+            int k2 = -1;
+            if (ix && chart == 0 && nswitch < NSWITCH && nrej < NREJ) {
+                int i2 = (int)(t2 * (NG / M_PI)), j2 = (int)floor(p2 * (NG / (2 * M_PI)) + 0.5);
+                i2 = i2 < 0 ? 0 : i2 >= NG ? NG - 1 : i2;
+                j2 = j2 >= NG ? j2 - NG : j2 < 0 ? j2 + NG : j2;
+                k2 = i2 * NG + j2;
+                if (ix->vs[k2].chart != 0 || !(ix->vs[k2].terr > 0))
+                    k2 = -1;
+            }
+            if (k2 < 0) {
+                /* the exact surface here first */
+                exact_at(s, chart, t, ph, p, &sp, rv, &f, ev);
+                nev++;
+                onpatch = 0;
+                tn_prev = INFINITY;
+                continue;
+            }
+            ntay = ix->tay + (size_t)k2 * NTAY * 4;
+            nterr = ix->vs[k2].terr;
+            nt0 = ix->vs[k2].t;
+            np0 = ix->vs[k2].ph;
         }
         /* in the quadratic regime (residuals r_k with r_k / r_{k-1}^2 =
          * K), a full Newton step predicted to land below the tolerance
@@ -1223,7 +1251,7 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
         int o1 = !onpatch && pd && sl < trust && tn_prev < INFINITY &&
                  tn * (tn / tn_prev) * (tn / tn_prev) <= 1.0 * tol;
         if (onpatch) {
-            patch_eval(tay, t2 - t0, wrap_pi(p2 - p0), &tr);
+            patch_eval(ntay, t2 - nt0, wrap_pi(p2 - np0), &tr);
         } else {
             sh_shape_eval(s, chart, t2, p2, o1 ? 1 : 2, &tr, ev);
             nev++;
@@ -1244,12 +1272,18 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
             t = t2;
             ph = p2;
             sp = tr;
+            nswitch += ntay != tay;
+            tay = ntay;
+            terr = nterr;
+            t0 = nt0;
+            p0 = np0;
             order1 = o1;
             tn_prev = tn;
             memcpy(rv, r2, sizeof rv);
             f = f2;
         } else {
             trust = 0.25 * sl;
+            nrej += ntay != tay;
             if (trust <= 1e-15 * scale) {
                 conv = tn <= 1e-9 * scale;  /* stagnation at rounding level */
                 break;
@@ -1279,12 +1313,12 @@ static int newton_run(const sh_shape *s, const double p[3], int chart,
     return SH_OK;
 }
 
-static int newton_local(const sh_shape *s, const double p[3], int chart,
+static int newton_local(const sh_shape *s, const sh_proj_index *ix, const double p[3], int chart,
                         double t, double ph, const sh_surf_point *sp0,
                         const double *tay, double terr, const sh_proj_opts *o,
                         double scale, sh_proj_result *r, sh_eval_ws *ev)
 {
-    return newton_run(s, p, chart, t, ph, sp0, tay, terr, t, ph, o, scale, INFINITY, NULL, 0,
+    return newton_run(s, ix, p, chart, t, ph, sp0, tay, terr, t, ph, o, scale, INFINITY, NULL, 0,
                       0, r, ev, NULL);
 }
 
@@ -1572,7 +1606,7 @@ static int global_search(const sh_shape *s, const sh_proj_index *ix,
         if (lb >= best - eps)
             continue;
         if (norm(wv) < best - eps) {
-            newton_local(s, p, 0, c.t, c.p, NULL, NULL, 0, o, scale, &tr, w->ev);
+            newton_local(s, NULL, p, 0, c.t, c.p, NULL, NULL, 0, o, scale, &tr, w->ev);
             total_iter += tr.iter;
             if (fabs(tr.dist) < best && tr.converged) {
                 best = fabs(tr.dist);
@@ -1632,7 +1666,7 @@ int sh_project_point_from(const sh_shape *s, const double p[3], int chart,
         return rc;
     double scale = s->mass.r_max > 0 ? s->mass.r_max : 1.0;
     if (o->method == SH_PROJ_NEWTON)
-        return newton_local(s, p, chart ? 1 : 0, theta, phi, NULL, NULL, 0, o, scale, r, w->ev);
+        return newton_local(s, NULL, p, chart ? 1 : 0, theta, phi, NULL, NULL, 0, o, scale, r, w->ev);
     return paper_local(s, p, chart ? 1 : 0, theta, phi, o, r, w->ev);
 }
 
@@ -1682,7 +1716,7 @@ static void multi_start(const sh_shape *s, const sh_proj_index *ix,
             break;
         sh_proj_result tr;
         double t = vtheta(pick / NG), ph = vphi(pick % NG);
-        newton_local(s, p, 0, t, ph, NULL, NULL, 0, o, scale, &tr, w->ev);
+        newton_local(s, NULL, p, 0, t, ph, NULL, NULL, 0, o, scale, &tr, w->ev);
         total += tr.iter;
         ADD_DIR(t, ph);
         {
@@ -1920,13 +1954,13 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             sh_proj_result tr;
             int captured = 0;
             if (sub < 0)
-                newton_run(s, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, k, o),
+                newton_run(s, ix, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, k, o),
                            vs->terr, vs->t, vs->ph, o, scale, best - eps,
                            (const double (*)[3])feet, nft, cr * cr, &tr, w->ev, &captured);
             else
                 /* from the vertex's patch where it is on chart 0 (the
                  * quarter centres lie inside its box) */
-                newton_run(s, p, 0, vtheta(k / NG) + (sub & 1 ? 0.5 : -0.5) * ht0,
+                newton_run(s, ix, p, 0, vtheta(k / NG) + (sub & 1 ? 0.5 : -0.5) * ht0,
                            vphi(k % NG) + (sub & 2 ? 0.5 : -0.5) * hp0, NULL,
                            qpatch ? PATCH_OF(ix, k, o) : NULL, qpatch ? vs->terr : 0, vs->t,
                            vs->ph, o, scale,
@@ -2010,10 +2044,10 @@ int sh_project_point(const sh_shape *s, const sh_proj_index *ix,
     if (o->method == SH_PROJ_NEWTON) {
         if (ix) {
             const struct vstart *vs = &ix->vs[v];
-            newton_local(s, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, v, o), vs->terr,
+            newton_local(s, o->start_patch ? ix : NULL, p, vs->chart, vs->t, vs->ph, &vs->sp, PATCH_OF(ix, v, o), vs->terr,
                          o, scale, r, w->ev);
         } else {
-            newton_local(s, p, 0, t0, p0, NULL, NULL, 0, o, scale, r, w->ev);
+            newton_local(s, NULL, p, 0, t0, p0, NULL, NULL, 0, o, scale, r, w->ev);
         }
         r->starts = 1;
         if (ix && o->basin_check && !o->global) {

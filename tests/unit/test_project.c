@@ -395,6 +395,39 @@ static void test_far_patch_switch(void)
     sh_proj_index_free(ix);
 }
 
+/* A step that leaves its start patch goes on on the next vertex's patch.
+ * Near a minimum on the seam of two patches, whose values differ by up to
+ * both errors, the ratio test rejected step after step across the seam:
+ * the bench's concave query 18688 of grain 20001 ran into the iteration
+ * cap (30) on the patches, unconverged, 2.6e-6 from its foot, until
+ * rejected crossings were capped (NREJ) and sent to the exact surface.
+ * Newton alone (no basin check: the first run is the answer) and the
+ * default, against the no-patch run: the same foot to ~1e-12 r_max (both
+ * stop at tol 1e-12 r_max). */
+static void test_patch_seam(void)
+{
+    sh_proj_index *ix = sh_proj_index_alloc(g1, NULL);
+    sh_proj_ws *w = sh_proj_ws_alloc(g1->N);
+    const double p[3] = {-9.3503649144794956, -37.0338264143397, -33.322692125014136};
+    for (int bc = 0; bc < 2; bc++) {
+        sh_proj_opts o, on;
+        sh_proj_opts_default(&o);
+        o.basin_check = bc;
+        on = o;
+        on.start_patch = 0;
+        sh_proj_result r, rn;
+        CHECK(sh_project_point(g1, ix, p, &o, &r, w) == SH_OK, "project");
+        CHECK(sh_project_point(g1, ix, p, &on, &rn, w) == SH_OK, "project");
+        CHECK(r.converged && rn.converged, "basin check %d: converged %d (no patch %d)", bc,
+              r.converged, rn.converged);
+        CHECK(fabs(r.dist - rn.dist) <= 1e-10 * g1->mass.r_max, "basin check %d: dist %.12g against %.12g",
+              bc, r.dist, rn.dist);
+        CHECK(r.iter <= 15, "basin check %d: iterations %d", bc, r.iter);
+    }
+    sh_proj_ws_free(w);
+    sh_proj_index_free(ix);
+}
+
 /* Above degree 21 no start patches are built (most would exceed their error
  * limit): the default then runs exactly as with start_patch = 0, the same
  * iterations and bits (with patches the iteration counts differ on most
@@ -463,6 +496,7 @@ int main(void)
     RUN(test_bad_args);
     RUN(test_radial_signs);
     RUN(test_far_patch_switch);
+    RUN(test_patch_seam);
     RUN(test_high_degree_no_patch);
     RUN(test_concave_cell_split);
     RUN(test_accuracy_20001);
