@@ -1514,12 +1514,14 @@ static double box_dist(const double w[3], const double u[3], const double v[3],
     return best;
 }
 
-/* Same, faster (the basin check's sampled bounds): squared edge distances
- * from the expanded quadratic form, one square root.  Rounding of the
- * expansion ~1e-16 |w|^2, so not used by the rigorous global mode. */
+/* Same, squared and faster (the basin check's sampled bounds): squared
+ * edge distances from the expanded quadratic form, no square root (the
+ * caller compares squares: three dependent square roots per candidate cell
+ * were the basin check's latency chain).  Rounding of the expansion
+ * ~1e-16 |w|^2, so not used by the rigorous global mode. */
 static inline double clampd(double x, double h) { return x < -h ? -h : x > h ? h : x; }
-static double box_dist_fast(const double w[3], const double u[3], const double v[3],
-                       double ha, double hb)
+static double box_dist2_fast(const double w[3], const double u[3], const double v[3],
+                             double ha, double hb)
 {
     double E = dot(u, u), F = dot(u, v), G = dot(v, v);
     double gu = dot(w, u), gv = dot(w, v), det = E * G - F * F, ww = dot(w, w);
@@ -1531,7 +1533,7 @@ static double box_dist_fast(const double w[3], const double u[3], const double v
             double y[3];
             for (int c = 0; c < 3; c++)
                 y[c] = w[c] + a * u[c] + b * v[c];
-            return norm(y);
+            return dot(y, y);
         }
     }
     double best = INFINITY;
@@ -1548,7 +1550,7 @@ static double box_dist_fast(const double w[3], const double u[3], const double v
         best = q < best ? q : best;
     }
 #undef Q2
-    return sqrt(best > 0 ? best : 0);
+    return best > 0 ? best : 0;
 }
 
 static int push(sh_proj_ws *w, size_t *n, double t, double p, double ht,
@@ -1877,17 +1879,19 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             double hn = dot(wv, rc->n);
             double nb = hn + rc->nlo > 0 ? hn + rc->nlo
                       : hn + rc->nhi < 0 ? -(hn + rc->nhi) : 0;
-            if (nb >= best - eps)
+            if (nb >= be)
                 continue;
-            double bd = box_dist_fast(wv, rc->xt, rc->xp, ht0, hp0);
-            double tb = sqrt(pos_or(bd * bd - hn * hn, 0)) - rc->rts;
-            double lb = tb > 0 ? sqrt(nb * nb + tb * tb) : nb;
+            /* with bd the parallelogram's distance: the ball bound
+             * bd - r2s, and sqrt(nb^2 + tb^2) with tb = sqrt(bd^2 - hn^2)
+             * - rts (where tb > 0), each >= be, compared as squares (be >
+             * nb >= 0 here) */
+            double bd2 = box_dist2_fast(wv, rc->xt, rc->xp, ht0, hp0);
+            double lim0 = be + rc->r2s, lim1 = rc->rts + sqrt(be * be - nb * nb);
+            if (bd2 >= lim0 * lim0 || pos_or(bd2 - hn * hn, 0) >= lim1 * lim1)
+                continue;
             /* the seeds' order and local minima use the ball bound (measured
              * 5 % fewer evaluations than ordering by the tighter one) */
-            double lb0 = bd - rc->r2s;
-            if (lb >= best - eps || lb0 >= best - eps)
-                continue;
-            w->lbv[k] = lb0;
+            w->lbv[k] = sqrt(bd2) - rc->r2s;
             w->mark[k] = stamp;
             w->live[nl++] = k;
         }
