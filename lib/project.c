@@ -37,6 +37,11 @@
 #define HS_SAFETY 1.25      /* sampled cell radius x this */
 #define R2S_SAFETY 1.5      /* sampled tangent-plane remainder x this */
 #define NRANGE_MARGIN 0.1   /* margin of the remainder's normal range, x r2 */
+/* the basin check's per-cell fields (rows of ix->bcf): normal, tangents
+ * x_t, x_p, the remainder's normal range and tangential bound, r2s, and
+ * the tangents' metric E, F, G with 1/E, 1/G, 1/det (NaN when degenerate) */
+enum { BCF_N = 0, BCF_XT = 3, BCF_XP = 6, BCF_NLO = 9, BCF_NHI, BCF_RTS, BCF_R2S, BCF_E, BCF_F,
+       BCF_G, BCF_IE, BCF_IG, BCF_IDET, BCF_NF };
 #define SEED_MAX 64         /* basin check: seeds kept per query */
 #define RUN_MAX 12          /* basin check: extra Newton runs per query */
 #define TD 6                /* start patches: total degree of the Taylor patch */
@@ -111,11 +116,10 @@ struct sh_proj_index {
     double *bv;         /* block b: bv[3 BV b ...]: BV x, BV y, BV z */
     int *bvid;          /* NV: grid index of the block-ordered vertices */
     double *bhs;        /* NV: hs of the block-ordered vertices */
-    struct bcell {      /* NV, block order: what the basin check's cell test
-                           reads, in two cache lines (it was six arrays) */
-        double n[3], xt[3], xp[3];
-        double nlo, nhi, rts, r2s, pad[3];
-    } *bcells;
+    double *bcf;        /* NBK x BCF_N x BV, block order: what the basin
+                           check's cell test reads, one row of BV per field
+                           (BCF_*), so that the test runs as one vector pass
+                           over a block */
     double *hs;         /* NV: sampled cell radius (x HS_SAFETY) */
     double *r2s;        /* NV: sampled |x(c + d) - x(c) - J d| bound over the
                            cell (x R2S_SAFETY) */
@@ -596,15 +600,24 @@ static int build_sampled(const sh_shape *s, sh_proj_index *ix, sh_eval_ws *ev)
                     int k = (bi * BW + a) * NG + bj * BW + e;
                     ix->bvid[b * BV + q] = k;
                     ix->bhs[b * BV + q] = ix->hs[k];
-                    struct bcell *bc = &ix->bcells[b * BV + q];
-                    memset(bc, 0, sizeof *bc);
-                    memcpy(bc->n, ix->cells[k].n, sizeof bc->n);
-                    memcpy(bc->xt, ix->cells[k].xt, sizeof bc->xt);
-                    memcpy(bc->xp, ix->cells[k].xp, sizeof bc->xp);
-                    bc->nlo = ix->nlo[k];
-                    bc->nhi = ix->nhi[k];
-                    bc->rts = ix->rts[k];
-                    bc->r2s = ix->r2s[k];
+                    double *cf = ix->bcf + (size_t)b * BCF_NF * BV + q;
+                    const double *u = ix->cells[k].xt, *v = ix->cells[k].xp;
+                    for (int d = 0; d < 3; d++) {
+                        cf[(BCF_N + d) * BV] = ix->cells[k].n[d];
+                        cf[(BCF_XT + d) * BV] = u[d];
+                        cf[(BCF_XP + d) * BV] = v[d];
+                    }
+                    double E = dot(u, u), F = dot(u, v), G = dot(v, v), det = E * G - F * F;
+                    cf[BCF_NLO * BV] = ix->nlo[k];
+                    cf[BCF_NHI * BV] = ix->nhi[k];
+                    cf[BCF_RTS * BV] = ix->rts[k];
+                    cf[BCF_R2S * BV] = ix->r2s[k];
+                    cf[BCF_E * BV] = E;
+                    cf[BCF_F * BV] = F;
+                    cf[BCF_G * BV] = G;
+                    cf[BCF_IE * BV] = E > 0 ? 1 / E : 0;
+                    cf[BCF_IG * BV] = G > 0 ? 1 / G : 0;
+                    cf[BCF_IDET * BV] = det > 1e-12 * E * G ? 1 / det : NAN;
                     for (int d = 0; d < 3; d++) {
                         ix->bv[3 * BV * b + d * BV + q] = ix->v[3 * k + d];
                         c[d] += ix->v[3 * k + d] / BV;
@@ -658,10 +671,10 @@ sh_proj_index *sh_proj_index_alloc(const sh_shape *s, sh_status *st)
     ix->rhi = malloc(NV * sizeof(double));
     ix->vs = malloc(NV * sizeof *ix->vs);
     ix->tay = malloc((size_t)NV * NTAY * 4 * sizeof(double));
-    ix->bcells = aligned_alloc(64, NV * sizeof *ix->bcells);
+    ix->bcf = malloc((size_t)NBK * BCF_NF * BV * sizeof(double));
     if (!ix->hcell || !ix->v || !ix->pv || !ix->perm || !ix->nodes || !ix->cells ||
         !ix->bc || !ix->brad || !ix->bcov || !ix->bv || !ix->bvid || !ix->hs ||
-        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs || !ix->tay || !ix->bcells ||
+        !ix->r2s || !ix->bhs || !ix->nlo || !ix->nhi || !ix->rts || !ix->vs || !ix->tay || !ix->bcf ||
         !ix->rlo || !ix->rhi)
         goto nomem;
     global_sup(s, ev, &ix->Mnorm);
@@ -739,7 +752,7 @@ void sh_proj_index_free(sh_proj_index *ix)
     free(ix->rhi);
     free(ix->vs);
     free(ix->tay);
-    free(ix->bcells);
+    free(ix->bcf);
     free(ix);
 }
 
@@ -1514,43 +1527,10 @@ static double box_dist(const double w[3], const double u[3], const double v[3],
     return best;
 }
 
-/* Same, squared and faster (the basin check's sampled bounds): squared
- * edge distances from the expanded quadratic form, no square root (the
- * caller compares squares: three dependent square roots per candidate cell
- * were the basin check's latency chain).  Rounding of the expansion
- * ~1e-16 |w|^2, so not used by the rigorous global mode. */
-static inline double clampd(double x, double h) { return x < -h ? -h : x > h ? h : x; }
-static double box_dist2_fast(const double w[3], const double u[3], const double v[3],
-                             double ha, double hb)
+static inline double clampd(double x, double h)
 {
-    double E = dot(u, u), F = dot(u, v), G = dot(v, v);
-    double gu = dot(w, u), gv = dot(w, v), det = E * G - F * F, ww = dot(w, w);
-    /* |w + a u + b v|^2 = ww + 2 (a gu + b gv) + a^2 E + 2 a b F + b^2 G */
-#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
-    if (det > 1e-12 * E * G) {
-        double a = -(G * gu - F * gv) / det, b = -(E * gv - F * gu) / det;
-        if (fabs(a) <= ha && fabs(b) <= hb) {
-            double y[3];
-            for (int c = 0; c < 3; c++)
-                y[c] = w[c] + a * u[c] + b * v[c];
-            return dot(y, y);
-        }
-    }
-    double best = INFINITY;
-    for (int e = 0; e < 4; e++) {
-        double a, b;
-        if (e < 2) {
-            a = e ? ha : -ha;
-            b = clampd(G > 0 ? -(gv + a * F) / G : 0, hb);
-        } else {
-            b = e == 3 ? hb : -hb;
-            a = clampd(E > 0 ? -(gu + b * F) / E : 0, ha);
-        }
-        double q = Q2(a, b);
-        best = q < best ? q : best;
-    }
-#undef Q2
-    return best > 0 ? best : 0;
+    double y = x < -h ? -h : x;
+    return y > h ? h : y;
 }
 
 static int push(sh_proj_ws *w, size_t *n, double t, double p, double ht,
@@ -1857,41 +1837,73 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
         const int b = blk[bq];
         const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV, *bh = ix->bhs + BV * b;
         const int *id = ix->bvid + BV * b;
-        /* |p - x_k| - hs_k >= best - eps, without the square root: one
-         * vector pass over the block, the other tests on the survivors */
+        /* |p - x_k| - hs_k >= best - eps, without the square root: a cheap
+         * vector pass over the block; where a cell survives, the full test
+         * as a second one */
         long long in[BV];
         const double be = best - eps;
-#pragma omp simd
+        int nin = 0;
+#pragma omp simd reduction(+ : nin)
         for (int q = 0; q < BV; q++) {
             double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2], t = be + bh[q];
             in[q] = (t > 0) & (dx * dx + dy * dy + dz * dz < t * t * (1 + 1e-15));
+            nin += (int)in[q];
+        }
+        if (!nin)
+            continue;
+        /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
+         * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away from
+         * p), its tangential part is at least the distance of the
+         * parallelogram's projection less rts.  With bd the distance of the
+         * tangent parallelogram (its interior minimum or the least of its
+         * four edges' minima, squared from the expanded quadratic form:
+         * rounding ~1e-16 |w|^2, so not used by the rigorous global mode):
+         * the ball bound bd - r2s and sqrt(nb^2 + tb^2), tb = sqrt(bd^2 -
+         * hn^2) - rts (where tb > 0), each >= be, compared as squares (be >
+         * nb >= 0 where it matters) */
+        const double *cf = ix->bcf + (size_t)b * BCF_NF * BV;
+        double bd2v[BV];
+#pragma omp simd
+        for (int q = 0; q < BV; q++) {
+            const double *C = cf + q;
+            double wx = x[q] - p[0], wy = y[q] - p[1], wz = z[q] - p[2];
+            double hn = wx * C[BCF_N * BV] + wy * C[(BCF_N + 1) * BV] + wz * C[(BCF_N + 2) * BV];
+            double u1 = hn + C[BCF_NLO * BV], u2 = -(hn + C[BCF_NHI * BV]);
+            double nb = u1 > u2 ? u1 : u2;     /* at most one is > 0 (nlo <= nhi) */
+            nb = nb > 0 ? nb : 0;
+            double ux = C[BCF_XT * BV], uy = C[(BCF_XT + 1) * BV], uz = C[(BCF_XT + 2) * BV];
+            double vx = C[BCF_XP * BV], vy = C[(BCF_XP + 1) * BV], vz = C[(BCF_XP + 2) * BV];
+            double E = C[BCF_E * BV], F = C[BCF_F * BV], G = C[BCF_G * BV];
+            double gu = wx * ux + wy * uy + wz * uz, gv = wx * vx + wy * vy + wz * vz;
+            double ww = wx * wx + wy * wy + wz * wz;
+            double ai = -(G * gu - F * gv) * C[BCF_IDET * BV], bi = -(E * gv - F * gu) * C[BCF_IDET * BV];
+            double yx = wx + ai * ux + bi * vx, yy = wy + ai * uy + bi * vy, yz = wz + ai * uz + bi * vz;
+            double qi = yx * yx + yy * yy + yz * yz;
+#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
+            double iE = C[BCF_IE * BV], iG = C[BCF_IG * BV];
+            double b0 = clampd(-(gv - ht0 * F) * iG, hp0), b1 = clampd(-(gv + ht0 * F) * iG, hp0);
+            double a2 = clampd(-(gu - hp0 * F) * iE, ht0), a3 = clampd(-(gu + hp0 * F) * iE, ht0);
+            double q0 = Q2(-ht0, b0), q1 = Q2(ht0, b1), q2 = Q2(a2, -hp0), q3 = Q2(a3, hp0);
+#undef Q2
+            double qe = q0 < q1 ? q0 : q1;
+            qe = q2 < qe ? q2 : qe;
+            qe = q3 < qe ? q3 : qe;
+            double bd2 = ((fabs(ai) <= ht0) & (fabs(bi) <= hp0)) ? qi : qe;
+            bd2 = bd2 > 0 ? bd2 : 0;
+            double r2s = C[BCF_R2S * BV], lim0 = be + r2s;
+            double c2 = be * be - nb * nb, lim1 = C[BCF_RTS * BV] + sqrt(c2 > 0 ? c2 : 0);
+            double tt = bd2 - hn * hn;
+            tt = tt > 0 ? tt : 0;
+            in[q] &= (nb < be) & (bd2 < lim0 * lim0) & (tt < lim1 * lim1);
+            bd2v[q] = bd2;
         }
         for (int q = 0; q < BV; q++) {
             if (!in[q])
                 continue;
             int k = id[q];
-            double wv[3] = {x[q] - p[0], y[q] - p[1], z[q] - p[2]};
-            const struct bcell *rc = &ix->bcells[BV * b + q];
-            /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
-             * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away
-             * from p), its tangential part is at least the distance of the
-             * parallelogram's projection less rts */
-            double hn = dot(wv, rc->n);
-            double nb = hn + rc->nlo > 0 ? hn + rc->nlo
-                      : hn + rc->nhi < 0 ? -(hn + rc->nhi) : 0;
-            if (nb >= be)
-                continue;
-            /* with bd the parallelogram's distance: the ball bound
-             * bd - r2s, and sqrt(nb^2 + tb^2) with tb = sqrt(bd^2 - hn^2)
-             * - rts (where tb > 0), each >= be, compared as squares (be >
-             * nb >= 0 here) */
-            double bd2 = box_dist2_fast(wv, rc->xt, rc->xp, ht0, hp0);
-            double lim0 = be + rc->r2s, lim1 = rc->rts + sqrt(be * be - nb * nb);
-            if (bd2 >= lim0 * lim0 || pos_or(bd2 - hn * hn, 0) >= lim1 * lim1)
-                continue;
             /* the seeds' order and local minima use the ball bound (measured
              * 5 % fewer evaluations than ordering by the tighter one) */
-            w->lbv[k] = sqrt(bd2) - rc->r2s;
+            w->lbv[k] = sqrt(bd2v[q]) - cf[BCF_R2S * BV + q];
             w->mark[k] = stamp;
             w->live[nl++] = k;
         }
