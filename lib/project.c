@@ -157,6 +157,13 @@ struct sh_proj_ws {
     unsigned *mark;     /* NV: == stamp when lbv is valid (live cell) */
     unsigned stamp;
     int *live;          /* NV: live cells of this query */
+    /* cells left by the basin check's sphere pass, for its full test in one
+     * vector pass: their vertex and BCF_NF fields as rows of NV (SoA), grid
+     * index, result */
+    double *pk;
+    int *sk;
+    long long *sin;
+    double *sbd;
 };
 
 sh_proj_ws *sh_proj_ws_alloc(int N)
@@ -174,7 +181,12 @@ sh_proj_ws *sh_proj_ws_alloc(int N)
     w->lbv = malloc(NV * sizeof(double));
     w->mark = calloc(NV, sizeof(unsigned));
     w->live = malloc(NV * sizeof(int));
-    if (!w->ev || !w->stack || !w->cand || !w->lbv || !w->mark || !w->live) {
+    w->pk = malloc((size_t)(3 + BCF_NF) * NV * sizeof(double));
+    w->sk = malloc(NV * sizeof(int));
+    w->sin = malloc(NV * sizeof(long long));
+    w->sbd = malloc(NV * sizeof(double));
+    if (!w->ev || !w->stack || !w->cand || !w->lbv || !w->mark || !w->live || !w->pk ||
+        !w->sk || !w->sin || !w->sbd) {
         sh_proj_ws_free(w);
         return NULL;
     }
@@ -191,6 +203,10 @@ void sh_proj_ws_free(sh_proj_ws *w)
     free(w->lbv);
     free(w->mark);
     free(w->live);
+    free(w->pk);
+    free(w->sk);
+    free(w->sin);
+    free(w->sbd);
     free(w);
 }
 
@@ -1833,80 +1849,89 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
         blk[nblk] = b;
         nblk += w->lbc[b] < beb;
     }
+    /* |p - x_k| - hs_k >= best - eps, without the square root: a cheap
+     * vector pass over each block, its survivors gathered */
+    const double be = best - eps;
+    int nsv = 0;
     for (int bq = 0; bq < nblk; bq++) {
         const int b = blk[bq];
         const double *x = ix->bv + 3 * BV * b, *y = x + BV, *z = y + BV, *bh = ix->bhs + BV * b;
         const int *id = ix->bvid + BV * b;
-        /* |p - x_k| - hs_k >= best - eps, without the square root: a cheap
-         * vector pass over the block; where a cell survives, the full test
-         * as a second one */
         long long in[BV];
-        const double be = best - eps;
-        int nin = 0;
-#pragma omp simd reduction(+ : nin)
+#pragma omp simd
         for (int q = 0; q < BV; q++) {
             double dx = x[q] - p[0], dy = y[q] - p[1], dz = z[q] - p[2], t = be + bh[q];
             in[q] = (t > 0) & (dx * dx + dy * dy + dz * dz < t * t * (1 + 1e-15));
-            nin += (int)in[q];
         }
-        if (!nin)
-            continue;
-        /* x(d) - p = w + J d + e(d): its normal part n.w + n.e lies in
-         * [n.w + nlo, n.w + nhi] (one-sided where the patch curves away from
-         * p), its tangential part is at least the distance of the
-         * parallelogram's projection less rts.  With bd the distance of the
-         * tangent parallelogram (its interior minimum or the least of its
-         * four edges' minima, squared from the expanded quadratic form:
-         * rounding ~1e-16 |w|^2, so not used by the rigorous global mode):
-         * the ball bound bd - r2s and sqrt(nb^2 + tb^2), tb = sqrt(bd^2 -
-         * hn^2) - rts (where tb > 0), each >= be, compared as squares (be >
-         * nb >= 0 where it matters) */
-        const double *cf = ix->bcf + (size_t)b * BCF_NF * BV;
-        double bd2v[BV];
-#pragma omp simd
-        for (int q = 0; q < BV; q++) {
-            const double *C = cf + q;
-            double wx = x[q] - p[0], wy = y[q] - p[1], wz = z[q] - p[2];
-            double hn = wx * C[BCF_N * BV] + wy * C[(BCF_N + 1) * BV] + wz * C[(BCF_N + 2) * BV];
-            double u1 = hn + C[BCF_NLO * BV], u2 = -(hn + C[BCF_NHI * BV]);
-            double nb = u1 > u2 ? u1 : u2;     /* at most one is > 0 (nlo <= nhi) */
-            nb = nb > 0 ? nb : 0;
-            double ux = C[BCF_XT * BV], uy = C[(BCF_XT + 1) * BV], uz = C[(BCF_XT + 2) * BV];
-            double vx = C[BCF_XP * BV], vy = C[(BCF_XP + 1) * BV], vz = C[(BCF_XP + 2) * BV];
-            double E = C[BCF_E * BV], F = C[BCF_F * BV], G = C[BCF_G * BV];
-            double gu = wx * ux + wy * uy + wz * uz, gv = wx * vx + wy * vy + wz * vz;
-            double ww = wx * wx + wy * wy + wz * wz;
-            double ai = -(G * gu - F * gv) * C[BCF_IDET * BV], bi = -(E * gv - F * gu) * C[BCF_IDET * BV];
-            double yx = wx + ai * ux + bi * vx, yy = wy + ai * uy + bi * vy, yz = wz + ai * uz + bi * vz;
-            double qi = yx * yx + yy * yy + yz * yz;
-#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
-            double iE = C[BCF_IE * BV], iG = C[BCF_IG * BV];
-            double b0 = clampd(-(gv - ht0 * F) * iG, hp0), b1 = clampd(-(gv + ht0 * F) * iG, hp0);
-            double a2 = clampd(-(gu - hp0 * F) * iE, ht0), a3 = clampd(-(gu + hp0 * F) * iE, ht0);
-            double q0 = Q2(-ht0, b0), q1 = Q2(ht0, b1), q2 = Q2(a2, -hp0), q3 = Q2(a3, hp0);
-#undef Q2
-            double qe = q0 < q1 ? q0 : q1;
-            qe = q2 < qe ? q2 : qe;
-            qe = q3 < qe ? q3 : qe;
-            double bd2 = ((fabs(ai) <= ht0) & (fabs(bi) <= hp0)) ? qi : qe;
-            bd2 = bd2 > 0 ? bd2 : 0;
-            double r2s = C[BCF_R2S * BV], lim0 = be + r2s;
-            double c2 = be * be - nb * nb, lim1 = C[BCF_RTS * BV] + sqrt(c2 > 0 ? c2 : 0);
-            double tt = bd2 - hn * hn;
-            tt = tt > 0 ? tt : 0;
-            in[q] &= (nb < be) & (bd2 < lim0 * lim0) & (tt < lim1 * lim1);
-            bd2v[q] = bd2;
-        }
+        const double *cf = ix->bcf + (size_t)BCF_NF * BV * b;
         for (int q = 0; q < BV; q++) {
             if (!in[q])
                 continue;
-            int k = id[q];
-            /* the seeds' order and local minima use the ball bound (measured
-             * 5 % fewer evaluations than ordering by the tighter one) */
-            w->lbv[k] = sqrt(bd2v[q]) - cf[BCF_R2S * BV + q];
-            w->mark[k] = stamp;
-            w->live[nl++] = k;
+            double *P = w->pk + nsv;
+            P[0] = x[q];
+            P[NV] = y[q];
+            P[2 * NV] = z[q];
+            for (int f = 0; f < BCF_NF; f++)
+                P[(3 + f) * NV] = cf[f * BV + q];
+            w->sk[nsv++] = id[q];
         }
+    }
+    /* the full test of the survivors, one vector pass.  x(d) - p = w + J d +
+     * e(d): its normal part n.w + n.e lies in [n.w + nlo, n.w + nhi]
+     * (one-sided where the patch curves away from p), its tangential part
+     * is at least the distance of the parallelogram's projection less rts.
+     * With bd the distance of the tangent parallelogram (its interior
+     * minimum or the least of its four edges' minima, squared from the
+     * expanded quadratic form: rounding ~1e-16 |w|^2, so not used by the
+     * rigorous global mode): the ball bound bd - r2s and sqrt(nb^2 + tb^2),
+     * tb = sqrt(bd^2 - hn^2) - rts (where tb > 0), each >= be, compared as
+     * squares (be > nb >= 0 where it matters) */
+    const double *X = w->pk, *C = w->pk + 3 * NV;
+    long long *sin_ = w->sin;
+    double *sbd = w->sbd;
+    const double p0 = p[0], p1 = p[1], p2 = p[2];
+#pragma omp simd
+    for (int m = 0; m < nsv; m++) {
+        double wx = X[m] - p0, wy = X[NV + m] - p1, wz = X[2 * NV + m] - p2;
+        double hn = wx * C[BCF_N * NV + m] + wy * C[(BCF_N + 1) * NV + m] + wz * C[(BCF_N + 2) * NV + m];
+        double u1 = hn + C[BCF_NLO * NV + m], u2 = -(hn + C[BCF_NHI * NV + m]);
+        double nb = u1 > u2 ? u1 : u2;     /* at most one is > 0 (nlo <= nhi) */
+        nb = nb > 0 ? nb : 0;
+        double ux = C[BCF_XT * NV + m], uy = C[(BCF_XT + 1) * NV + m], uz = C[(BCF_XT + 2) * NV + m];
+        double vx = C[BCF_XP * NV + m], vy = C[(BCF_XP + 1) * NV + m], vz = C[(BCF_XP + 2) * NV + m];
+        double E = C[BCF_E * NV + m], F = C[BCF_F * NV + m], G = C[BCF_G * NV + m];
+        double gu = wx * ux + wy * uy + wz * uz, gv = wx * vx + wy * vy + wz * vz;
+        double ww = wx * wx + wy * wy + wz * wz;
+        double ai = -(G * gu - F * gv) * C[BCF_IDET * NV + m], bi = -(E * gv - F * gu) * C[BCF_IDET * NV + m];
+        double yx = wx + ai * ux + bi * vx, yy = wy + ai * uy + bi * vy, yz = wz + ai * uz + bi * vz;
+        double qi = yx * yx + yy * yy + yz * yz;
+#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
+        double iE = C[BCF_IE * NV + m], iG = C[BCF_IG * NV + m];
+        double b0 = clampd(-(gv - ht0 * F) * iG, hp0), b1 = clampd(-(gv + ht0 * F) * iG, hp0);
+        double a2 = clampd(-(gu - hp0 * F) * iE, ht0), a3 = clampd(-(gu + hp0 * F) * iE, ht0);
+        double q0 = Q2(-ht0, b0), q1 = Q2(ht0, b1), q2 = Q2(a2, -hp0), q3 = Q2(a3, hp0);
+#undef Q2
+        double qe = q0 < q1 ? q0 : q1;
+        qe = q2 < qe ? q2 : qe;
+        qe = q3 < qe ? q3 : qe;
+        double bd2 = ((fabs(ai) <= ht0) & (fabs(bi) <= hp0)) ? qi : qe;
+        bd2 = bd2 > 0 ? bd2 : 0;
+        double r2s = C[BCF_R2S * NV + m], lim0 = be + r2s;
+        double c2 = be * be - nb * nb, lim1 = C[BCF_RTS * NV + m] + sqrt(c2 > 0 ? c2 : 0);
+        double tt = bd2 - hn * hn;
+        tt = tt > 0 ? tt : 0;
+        sin_[m] = (nb < be) & (bd2 < lim0 * lim0) & (tt < lim1 * lim1);
+        /* the seeds' order and local minima use the ball bound (measured 5 %
+         * fewer evaluations than ordering by the tighter one) */
+        sbd[m] = sqrt(bd2) - r2s;
+    }
+    for (int m = 0; m < nsv; m++) {
+        if (!sin_[m])
+            continue;
+        int k = w->sk[m];
+        w->lbv[k] = sbd[m];
+        w->mark[k] = stamp;
+        w->live[nl++] = k;
     }
     /* seeds: unexplained local minima of the bound over the live cells */
     int seed[SEED_MAX], ns = 0;
