@@ -976,7 +976,9 @@ static int tr_step(double E, double F, double G, double H00, double H01,
     double h00 = t00 * i00, h01 = t00 * i10 + t01 * i11, h11 = t10 * i10 + t11 * i11;
     /* eigen-decomposition of [[h00,h01],[h01,h11]] */
     double tr = 0.5 * (h00 + h11), df = 0.5 * (h00 - h11);
-    double rad = hypot(df, h01), lam1 = tr - rad, lam2 = tr + rad;   /* lam1 <= lam2 */
+    /* sqrt of the sum, not hypot (4 % of a query's time; the terms are far
+     * from overflow, and an underflow to 0 takes the rad == 0 branch) */
+    double rad = sqrt(df * df + h01 * h01), lam1 = tr - rad, lam2 = tr + rad;   /* lam1 <= lam2 */
     double c, sn;   /* eigenvector of lam1: (c, sn) */
     if (rad == 0) {
         c = 1;
@@ -1008,7 +1010,7 @@ static int tr_step(double E, double F, double G, double H00, double H01,
     if (!newton) {
         /* find lam >= max(0, -lam1) with |s(lam)| = trust */
         double lo = fmax(0.0, -lam1), lam = lo + 1e-14 * (fabs(lam1) + fabs(lam2) + 1e-300);
-        double gn = hypot(y1, y2);
+        double gn = sqrt(y1 * y1 + y2 * y2);
         if (fabs(y1) <= 1e-14 * gn && lam1 <= 0) {
             /* hard case: step along the lam1 eigenvector to the boundary */
             lam = -lam1;
@@ -1871,6 +1873,7 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             P[0] = x[q];
             P[NV] = y[q];
             P[2 * NV] = z[q];
+#pragma GCC unroll 19
             for (int f = 0; f < BCF_NF; f++)
                 P[(3 + f) * NV] = cf[f * BV + q];
             w->sk[nsv++] = id[q];
