@@ -965,6 +965,20 @@ static int tr_step(double E, double F, double G, double H00, double H01,
                    double H11, double g0, double g1, double trust, double *d0,
                    double *d1, double *pred)
 {
+    /* the common case first: H positive definite and its Newton step inside
+     * the trust region, from the 2 x 2 solve (one division; the
+     * eigen-decomposition below is a chain of eight divisions and square
+     * roots, measured ~7 % of a query's time) */
+    double det = H00 * H11 - H01 * H01;
+    if (H00 > 0 && det > 0) {
+        double id = 1 / det, n0 = -(H11 * g0 - H01 * g1) * id, n1 = -(H00 * g1 - H01 * g0) * id;
+        if (E * n0 * n0 + 2 * F * n0 * n1 + G * n1 * n1 <= trust * trust) {
+            *d0 = n0;
+            *d1 = n1;
+            *pred = -0.5 * (g0 * n0 + g1 * n1);
+            return 1;
+        }
+    }
     double l00 = sqrt(E), l10 = F / l00, l11 = sqrt(pos_or(G - l10 * l10, 1e-300));
     /* Li = L^-1 */
     double i00 = 1 / l00, i10 = -l10 / (l00 * l11), i11 = 1 / l11;
