@@ -77,13 +77,15 @@ $(BUILD)/obj/lib/%.o: lib/%.c $(HDRS) | check-deps
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS_ALL) -c $< -o $@
 
-# The point query's basin check tests a block's cells in one vector pass of
-# compare-and-selects, which GCC if-converts for AVX2 only without trapping
-# math (AVX-512 masks do not need it; without either the pass runs scalar,
-# 5.2 against 3.8 us per query).  Nothing here reads floating-point
-# exception flags, and the flag changes no value (no reassociation, no
-# finite-math assumption).  Not library-wide: the pair search got 3 % slower.
-$(BUILD)/obj/lib/project.o: CFLAGS_ALL += -fno-trapping-math
+# The point query's basin check tests its candidate cells in one vector pass
+# of compare-and-selects (lib/proj_cells.c), which GCC if-converts for AVX2
+# only without trapping math (AVX-512 masks do not need it; without either
+# the pass runs scalar).  Nothing here reads floating-point exception flags,
+# and the flag changes no value (no reassociation, no finite-math
+# assumption).  That file alone: on all of project.c it made the paper's
+# method (the baseline) 13 % slower on x86-64-v3, library-wide the pair
+# search 3 %.
+$(BUILD)/obj/lib/proj_cells.o: CFLAGS_ALL += -fno-trapping-math
 
 $(BUILD)/obj/tools/%.o: tools/%.c $(HDRS) $(wildcard tools/*.h)
 	@mkdir -p $(dir $@)

@@ -20,6 +20,7 @@
 #include <string.h>
 #include <omp.h>
 #include "shdda/contact.h"
+#include "proj_internal.h"
 
 #define NG SH_PROJ_GRID
 #define NV (NG * NG)
@@ -37,11 +38,6 @@
 #define HS_SAFETY 1.25      /* sampled cell radius x this */
 #define R2S_SAFETY 1.5      /* sampled tangent-plane remainder x this */
 #define NRANGE_MARGIN 0.1   /* margin of the remainder's normal range, x r2 */
-/* the basin check's per-cell fields (rows of ix->bcf): normal, tangents
- * x_t, x_p, the remainder's normal range and tangential bound, r2s, and
- * the tangents' metric E, F, G with 1/E, 1/G, 1/det (NaN when degenerate) */
-enum { BCF_N = 0, BCF_XT = 3, BCF_XP = 6, BCF_NLO = 9, BCF_NHI, BCF_RTS, BCF_R2S, BCF_E, BCF_F,
-       BCF_G, BCF_IE, BCF_IG, BCF_IDET, BCF_NF };
 #define SEED_MAX 64         /* basin check: seeds kept per query */
 #define RUN_MAX 12          /* basin check: extra Newton runs per query */
 #define TD 6                /* start patches: total degree of the Taylor patch */
@@ -1559,12 +1555,6 @@ static double box_dist(const double w[3], const double u[3], const double v[3],
     return best;
 }
 
-static inline double clampd(double x, double h)
-{
-    double y = x < -h ? -h : x;
-    return y > h ? h : y;
-}
-
 static int push(sh_proj_ws *w, size_t *n, double t, double p, double ht,
                 double hp, int level)
 {
@@ -1893,60 +1883,14 @@ static void basin_check(const sh_shape *s, const sh_proj_index *ix,
             w->sk[nsv++] = id[q];
         }
     }
-    /* the full test of the survivors, one vector pass.  x(d) - p = w + J d +
-     * e(d): its normal part n.w + n.e lies in [n.w + nlo, n.w + nhi]
-     * (one-sided where the patch curves away from p), its tangential part
-     * is at least the distance of the parallelogram's projection less rts.
-     * With bd the distance of the tangent parallelogram (its interior
-     * minimum or the least of its four edges' minima, squared from the
-     * expanded quadratic form: rounding ~1e-16 |w|^2, so not used by the
-     * rigorous global mode): the ball bound bd - r2s and sqrt(nb^2 + tb^2),
-     * tb = sqrt(bd^2 - hn^2) - rts (where tb > 0), each >= be, compared as
-     * squares (be > nb >= 0 where it matters) */
-    const double *X = w->pk, *C = w->pk + 3 * NV;
+    /* the full test of the survivors (proj_cells.c), one vector pass */
     long long *sin_ = w->sin;
-    double *sbd = w->sbd;
-    const double p0 = p[0], p1 = p[1], p2 = p[2];
-#pragma omp simd
-    for (int m = 0; m < nsv; m++) {
-        double wx = X[m] - p0, wy = X[NV + m] - p1, wz = X[2 * NV + m] - p2;
-        double hn = wx * C[BCF_N * NV + m] + wy * C[(BCF_N + 1) * NV + m] + wz * C[(BCF_N + 2) * NV + m];
-        double u1 = hn + C[BCF_NLO * NV + m], u2 = -(hn + C[BCF_NHI * NV + m]);
-        double nb = u1 > u2 ? u1 : u2;     /* at most one is > 0 (nlo <= nhi) */
-        nb = nb > 0 ? nb : 0;
-        double ux = C[BCF_XT * NV + m], uy = C[(BCF_XT + 1) * NV + m], uz = C[(BCF_XT + 2) * NV + m];
-        double vx = C[BCF_XP * NV + m], vy = C[(BCF_XP + 1) * NV + m], vz = C[(BCF_XP + 2) * NV + m];
-        double E = C[BCF_E * NV + m], F = C[BCF_F * NV + m], G = C[BCF_G * NV + m];
-        double gu = wx * ux + wy * uy + wz * uz, gv = wx * vx + wy * vy + wz * vz;
-        double ww = wx * wx + wy * wy + wz * wz;
-        double ai = -(G * gu - F * gv) * C[BCF_IDET * NV + m], bi = -(E * gv - F * gu) * C[BCF_IDET * NV + m];
-        double yx = wx + ai * ux + bi * vx, yy = wy + ai * uy + bi * vy, yz = wz + ai * uz + bi * vz;
-        double qi = yx * yx + yy * yy + yz * yz;
-#define Q2(a, b) (ww + 2 * ((a) * gu + (b) * gv) + (a) * (a) * E + 2 * (a) * (b) * F + (b) * (b) * G)
-        double iE = C[BCF_IE * NV + m], iG = C[BCF_IG * NV + m];
-        double b0 = clampd(-(gv - ht0 * F) * iG, hp0), b1 = clampd(-(gv + ht0 * F) * iG, hp0);
-        double a2 = clampd(-(gu - hp0 * F) * iE, ht0), a3 = clampd(-(gu + hp0 * F) * iE, ht0);
-        double q0 = Q2(-ht0, b0), q1 = Q2(ht0, b1), q2 = Q2(a2, -hp0), q3 = Q2(a3, hp0);
-#undef Q2
-        double qe = q0 < q1 ? q0 : q1;
-        qe = q2 < qe ? q2 : qe;
-        qe = q3 < qe ? q3 : qe;
-        double bd2 = ((fabs(ai) <= ht0) & (fabs(bi) <= hp0)) ? qi : qe;
-        bd2 = bd2 > 0 ? bd2 : 0;
-        double r2s = C[BCF_R2S * NV + m], lim0 = be + r2s;
-        double c2 = be * be - nb * nb, lim1 = C[BCF_RTS * NV + m] + sqrt(c2 > 0 ? c2 : 0);
-        double tt = bd2 - hn * hn;
-        tt = tt > 0 ? tt : 0;
-        sin_[m] = (nb < be) & (bd2 < lim0 * lim0) & (tt < lim1 * lim1);
-        /* the seeds' order and local minima use the ball bound (measured 5 %
-         * fewer evaluations than ordering by the tighter one) */
-        sbd[m] = sqrt(bd2) - r2s;
-    }
+    sh_proj_cells_test(nsv, w->pk, NV, p, be, ht0, hp0, sin_, w->sbd);
     for (int m = 0; m < nsv; m++) {
         if (!sin_[m])
             continue;
         int k = w->sk[m];
-        w->lbv[k] = sbd[m];
+        w->lbv[k] = w->sbd[m];
         w->mark[k] = stamp;
         w->live[nl++] = k;
     }
