@@ -755,6 +755,8 @@ static double c5_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *st, 
     return f2;
 }
 
+#define NEWTON5_STALL 6
+
 static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
                    const sh_pair_opts *o, int *conv, sh_eval_ws *ew)
 {
@@ -767,6 +769,21 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
     double sg = v3dot(d0, s->A.n);
     double f2 = c5_eval(A, B, s, sg, F, Jm, ew);
     double size = fmax(A->radius, B->radius), delta = 0.5;
+    /* Stagnation: |F|^2 not quartered within NEWTON5_STALL iterations ends
+     * the run unconverged (a non-root minimum of the merit: on bench_pair at
+     * gap 1e-4, 21 of 528 runs sat at a constant |F| of 1e-2..0.3 until the
+     * 40-iteration cap, a fifth of all the runs' iterations, and a few
+     * "converged" there by a vanishing trust region, which the certificate
+     * then rejected); the callers fall back on the distance Newton and the
+     * nested minimisation as before.  Quadratic stop: after two full accepted
+     * steps with |d_k| <= 0.1 |d_k-1|, the next step would be about
+     * (|d_k| / |d_k-1|^2) |d_k|^2; when that is at most 1e-3 tol the current
+     * point is the solution to it, and the confirming step (one more
+     * evaluation of both bodies) is skipped: typically steps 1e-2, 5e-4,
+     * 4e-7 then stop, instead of a fourth of 1e-13.  Together -10.5 % of
+     * sh_pair_contacts' instructions, the same contacts (bench_pair). */
+    double fref = f2, sprev = -1;
+    int since = 0;
     int it;
     *conv = 0;
     for (it = 1; it <= o->max_iter; it++) {
@@ -779,7 +796,8 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
         sn = fmax(sn, fabs(d[4]) / size);
         if (!isfinite(sn))
             break;
-        if (sn > delta) {
+        int full = sn <= delta;
+        if (!full) {
             for (int k = 0; k < 5; k++)
                 d[k] *= delta / sn;
             sn = delta;
@@ -802,13 +820,25 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
                 *conv = 1;
                 break;
             }
+            if (full && sprev > 0 && sn <= 0.1 * sprev && sn * sn * sn <= 1e-3 * o->tol * sprev * sprev) {
+                *conv = 1;
+                break;
+            }
+            sprev = full ? sn : -1;
             delta = fmin(1.0, fmax(delta, 4 * sn));
         } else {
+            sprev = -1;
             delta = 0.25 * sn;
             if (delta < 1e-3 * o->tol) {
                 *conv = sn <= o->tol;
                 break;
             }
+        }
+        if (f2 <= 0.25 * fref) {
+            fref = f2;
+            since = 0;
+        } else if (++since >= NEWTON5_STALL) {
+            break;
         }
     }
     if (it > o->max_iter)
