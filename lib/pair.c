@@ -587,11 +587,9 @@ typedef struct nstate {
     double r[3], f, g[4], H[16];
 } nstate;
 
-static void nstate_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
-                        sh_eval_ws *ew)
+/* r, f, g and H from the evaluated points s->A, s->B */
+static void nstate_derive(nstate *s)
 {
-    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 2, &s->A, ew);
-    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 2, &s->B, ew);
     for (int k = 0; k < 3; k++)
         s->r[k] = s->A.x[k] - s->B.x[k];
     s->f = 0.5 * v3dot(s->r, s->r);
@@ -617,6 +615,14 @@ static void nstate_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
     H[12] = H[3];
     H[9] = H[6];
     H[13] = H[7];
+}
+
+static void nstate_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
+                        sh_eval_ws *ew)
+{
+    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 2, &s->A, ew);
+    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 2, &s->B, ew);
+    nstate_derive(s);
 }
 
 static double gnorm2(const nstate *s)
@@ -1307,9 +1313,15 @@ static int same_contact(const sh_pair_contact *x, const sh_pair_contact *y, doub
  * when separated (distance minimum) and negative definite when penetrating
  * (deepest point).  Returns 1 for a contact. */
 static int is_contact(const sh_pair_body *A, const sh_pair_body *B, nstate *s, double gap,
-                      sh_eval_ws *ew)
+                      int fresh, sh_eval_ws *ew)
 {
-    nstate_eval(A, B, s, ew);
+    /* fresh: s->A and s->B hold both points with second derivatives at
+     * s->u (the end state of newton4 and newton5, which evaluate every
+     * state they keep); else evaluated here */
+    if (fresh)
+        nstate_derive(s);
+    else
+        nstate_eval(A, B, s, ew);
     const double *H = s->H;
     double a = H[10], b = H[11], d = H[15], det = a * d - b * b;
     double sc = fabs(H[0]) + fabs(H[5]) + fabs(a) + fabs(d);
@@ -1625,7 +1637,7 @@ __attribute__((cold, noinline)) static int kink_min(const sh_pair_body *A, const
             s4.u[0] = t; s4.u[1] = p; s4.u[2] = tb1; s4.u[3] = pb1;
             nstate_eval(A, B, &s4, w->ew);
             fill_contact(&s4, ph, 1, &c[0]);
-            return c[0].converged && c[0].gap < 0 && is_contact(A, B, &s4, c[0].gap, w->ew) ? 2 : 0;
+            return c[0].converged && c[0].gap < 0 && is_contact(A, B, &s4, c[0].gap, 1, w->ew) ? 2 : 0;
         }
         int moved = 0;
         for (int ls = 0; ls < 20 && !moved; ls++) {
@@ -1769,10 +1781,10 @@ static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const n
     nstate s4 = s3;
     int it4 = newton5(A, B, &s4, o, &conv, w->ew);
     fill_contact(&s4, it + it3 + it4, conv, c);
-    if (c->converged && is_contact(A, B, &s4, c->gap, w->ew))
+    if (c->converged && is_contact(A, B, &s4, c->gap, 1, w->ew))
         return 1;
     fill_contact(&s3, it + it3, 1, c);
-    if (c->converged && is_contact(A, B, &s3, c->gap, w->ew))
+    if (c->converged && is_contact(A, B, &s3, c->gap, 0, w->ew))
         return 1;
     c->converged = 0;
     return 0;
@@ -1792,7 +1804,7 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
     if (val < tnear) {
         it = newton5(A, B, &s, o, &conv, w->ew);
         fill_contact(&s, it, conv, c);
-        if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
+        if (c->converged && is_contact(A, B, &s, c->gap, 1, w->ew))
             return;
         if (val < 0) {
             if (!nested_fallback(A, B, s0, it, o, c, w))
@@ -1808,12 +1820,12 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         int it3 = newton5(A, B, &s2, o, &conv, w->ew);
         sh_pair_contact c2;
         fill_contact(&s2, it + it2 + it3, conv, &c2);
-        if (c2.converged && is_contact(A, B, &s2, c2.gap, w->ew)) {
+        if (c2.converged && is_contact(A, B, &s2, c2.gap, 1, w->ew)) {
             *c = c2;
             return;
         }
     }
-    if (c->converged && is_contact(A, B, &s, c->gap, w->ew))
+    if (c->converged && is_contact(A, B, &s, c->gap, 1, w->ew))
         return;
     c->converged = 0;
     /* only where the Newtons ended at touching (|gap| ~ 0: a crossing of the
