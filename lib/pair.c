@@ -1160,58 +1160,49 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                 w->gr[2 * v + 1] = g1;
             }
             w->nb[v] = bv;
-            w->comp[v] = -1;
             w->stamp[v] = gen;
             w->list[cnt++] = v;
         }
         }
     }
 #undef XQ
-    /* connected regions (8-neighbourhood) and local minima, up to rtol:
+    /* local minima, up to rtol:
      * the quadric estimate's error is third order in the vertex offset
      * (~ kappa' cover^3); rtol lets near-flat regions seed every basin */
     double rtol = 0.02 * P->pose.scale * P->ps->cover * Q->pose.scale * Q->ps->cover /
                   fmax(Q->radius, 1e-300);
-    int ns = 0, ncomp = 0;
+    /* every listed vertex against its 8 neighbours (interior vertices by
+     * fixed offsets; grid_nb across the seam and the poles) */
+    static const int NBO[8] = {-PG - 1, -PG, -PG + 1, -1, 1, PG - 1, PG, PG + 1};
+    int ns = 0;
     for (int q = 0; q < cnt; q++) {
-        int v0 = w->list[q];
-        if (w->comp[v0] >= 0)
-            continue;
-        int sp = 0, best = v0;
-        w->stack[sp++] = v0;
-        w->comp[v0] = ncomp;
-        while (sp) {
-            int v = w->stack[--sp];
-            if (w->val[v] < w->val[best])
-                best = v;
-            int i = v / PG, j = v % PG;
-            int islocal = 1;
-            int nearlocal = 1;
-            for (int di = -1; di <= 1; di++)
-                for (int dj = -1; dj <= 1; dj++) {
-                    if (!di && !dj) continue;
-                    int u = grid_nb(i, j, di, dj);
-                    if (u < 0 || w->stamp[u] != gen) continue;
-                    if (w->val[u] < w->val[v] - rtol) islocal = 0;
-                    if (w->val[u] < w->val[v] - NEARLOCAL_RT * rtol) nearlocal = 0;
-                    if (w->comp[u] < 0) {
-                        w->comp[u] = ncomp;
-                        w->stack[sp++] = u;
-                    }
-                }
-            w->qcand[v] = !islocal && nearlocal ? gen : 0;
-            if (islocal && ns < maxsd) {
-                sd[ns].val = w->val[v];
-                sd[ns].v = v;
-                sd[ns].nb = w->nb[v];
-                sd[ns].weak = 0;
-                vertex_param(v, &sd[ns].t, &sd[ns].p);
-                w->sstamp[v] = gen;
-                ns++;
-            }
+        int v = w->list[q], i = v / PG, j = v % PG, nbv[8];
+        if (i >= 1 && i <= PG - 2 && j >= 1 && j <= PG - 2) {
+            for (int k = 0; k < 8; k++)
+                nbv[k] = v + NBO[k];
+        } else {
+            for (int k = 0; k < 8; k++)
+                nbv[k] = grid_nb(i, j, (k < 3) ? -1 : (k < 5 ? 0 : 1), (k < 3) ? k - 1 : (k < 5 ? 2 * k - 7 : k - 6));
         }
-        (void)best;
-        ncomp++;
+        double hi = w->val[v] - rtol, lo = w->val[v] - NEARLOCAL_RT * rtol;
+        int islocal = 1, nearlocal = 1;
+        for (int k = 0; k < 8; k++) {
+            int u = nbv[k];
+            if (u < 0 || w->stamp[u] != gen)
+                continue;
+            if (w->val[u] < hi) islocal = 0;
+            if (w->val[u] < lo) nearlocal = 0;
+        }
+        w->qcand[v] = !islocal && nearlocal ? gen : 0;
+        if (islocal && ns < maxsd) {
+            sd[ns].val = w->val[v];
+            sd[ns].v = v;
+            sd[ns].nb = w->nb[v];
+            sd[ns].weak = 0;
+            vertex_param(v, &sd[ns].t, &sd[ns].p);
+            w->sstamp[v] = gen;
+            ns++;
+        }
     }
     /* Critical points between vertices: a shallow minimum next to a deeper
      * one (or on a slope) need not be a discrete minimum of the vertex

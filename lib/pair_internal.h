@@ -66,7 +66,6 @@ struct sh_pair_ws {
     unsigned sstamp[PNV];   /* == gen: vertex is a discrete-minimum seed */
     unsigned qcand[PNV];    /* == gen: a near-local minimum (interpolant test) */
     int nb[PNV];            /* nearest vertex of the other body */
-    int comp[PNV];
     int list[PNV], stack[PNV];
     double xw[3 * PNV];     /* world positions of listed vertices */
     /* coarse */
