@@ -4,6 +4,9 @@
  * the global closest points by Newton (default) and by the paper's
  * alternating projections, in the same run; iterations and the largest
  * difference of the alternating projections' gap to Newton's.
+ * The sh_pair_contacts rows are repeated at max_pen = 0.02 (the searched
+ * penetration sh-dda asks for; the default, 0.05, sets the vertex search
+ * radius and so most of the cost).
  * Usage: bench_pair [pairs per gap (default 200)] */
 #include <math.h>
 #include <stdio.h>
@@ -95,9 +98,10 @@ int main(int argc, char **argv)
     sh_pair_ws *w = sh_pair_ws_alloc(S[0]->N);
     printf("## bench_pair: contacts between posed grains, N = %d, one core (%s)\n\n", S[0]->N, mach);
     printf("%d random pose pairs per gap (4 Ottawa grains, unit-sphere scaling, size = r_max = 1).\n\n", npg);
-    printf("| gap | contacts/s (sh_pair_contacts) | contacts per pair | closest Newton pairs/s | Newton iter "
+    printf("| gap | contacts/s (sh_pair_contacts) | contacts per pair | contacts/s at max_pen 0.02 (sh-dda's) | "
+           "contacts per pair | closest Newton pairs/s | Newton iter "
            "mean/max | closest alt. proj. pairs/s | alt. proj. outer iter mean/max (converged) | max gap diff alt-Newton (converged) |\n");
-    printf("|---|---|---|---|---|---|---|---|\n");
+    printf("|---|---|---|---|---|---|---|---|---|---|\n");
     const double gaps[5] = {1e-6, 1e-4, 1e-2, 0.1, 0.3};
     pairconf *pcs = malloc(npg * sizeof *pcs);
     sh_pair_contact *cn = malloc(npg * sizeof *cn);
@@ -116,8 +120,22 @@ int main(int argc, char **argv)
             ntot += n;
         }
         double tc = bench_now() - t0;
+        /* the same pairs at the simulator's searched penetration (sh-dda:
+         * max_pen = 2 % of the pair's size, lib/dda.c) */
+        sh_pair_opts od = o;
+        od.max_pen = 0.02;
+        int ntd = 0;
+        t0 = bench_now();
+        for (int k = 0; k < npg; k++) {
+            sh_pair_contact cs[16];
+            int n;
+            sh_pair_contacts(&pcs[k].A, &pcs[k].B, &od, 16, cs, &n, w, NULL);
+            ntd += n;
+        }
+        double td = bench_now() - t0;
         if (only_contacts) {
-            printf("| %.0e | %.0f | %.2f |\n", g, npg / tc, (double)ntot / npg);
+            printf("| %.0e | %.0f | %.2f | %.0f | %.2f |\n", g, npg / tc, (double)ntot / npg, npg / td,
+                   (double)ntd / npg);
             continue;
         }
         sh_pair_opts_default(&o, 1.0);
@@ -146,8 +164,8 @@ int main(int argc, char **argv)
         }
         double ta = bench_now() - t0;
         int nok = npg - nfail;
-        printf("| %.0e | %.0f | %.2f | %.0f | %.1f / %d | %.0f | %.1f / %d (%d of %d unconverged) | %.1e |\n", g,
-               npg / tc, (double)ntot / npg, npg / tn, (double)itn / npg, itmax, npg / ta,
+        printf("| %.0e | %.0f | %.2f | %.0f | %.2f | %.0f | %.1f / %d | %.0f | %.1f / %d (%d of %d unconverged) | %.1e |\n", g,
+               npg / tc, (double)ntot / npg, npg / td, (double)ntd / npg, npg / tn, (double)itn / npg, itmax, npg / ta,
                nok ? (double)ita / nok : 0.0, itamax, nfail, npg, dmax);
         fflush(stdout);
     }
