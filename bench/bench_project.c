@@ -198,9 +198,6 @@ int main(int argc, char **argv)
         qset q = make_queries(s, ns, 77);
         printf("## Speed against error, %s, xyz degree %d, %zu queries of the mix, one core\n\n",
                "Ottawa-sand-anm-20001", NRAD + 1, ns);
-        printf("| method | start | tol | converged | err > 1e-10 size | max err / size | mean it | "
-               "max it | mean evals | mean starts | us/query | queries/s | speed-up vs paper HW |\n"
-               "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         /* global: 1 = --global, -1 = Newton without the basin check (the
          * previous default, local only); nopatch: start_patch = 0 */
         struct { int m, start; double tol; int global, nopatch; } cfg[] = {
@@ -226,6 +223,11 @@ int main(int argc, char **argv)
         stats pre = run(s, ix, &q, &on, ns, res, 1);
         printf("(reference repaired for %d of %zu queries: a verified surface point of the "
                "default method was closer)\n\n", pre.nrep, ns);
+        /* the header after that note: a Markdown table's rows must follow its
+         * header (python/sh_bench_plots.py reads the table) */
+        printf("| method | start | tol | converged | err > 1e-10 size | max err / size | mean it | "
+               "max it | mean evals | mean starts | us/query | queries/s | speed-up vs paper HW |\n"
+               "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         const char *mname[] = {"newton", "first", "huwallner"};
         double base = 0;
         for (size_t c = 0; c < sizeof cfg / sizeof cfg[0]; c++) {

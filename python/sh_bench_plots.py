@@ -64,8 +64,14 @@ def main():
                     continue
                 key = r[im] + (" (" + r[ist] + ")" if ist is not None else "")
                 groups.setdefault(key, []).append((t, e, r[itol] if itol is not None else ""))
+            if not groups:
+                print("sh_bench_plots.py: the point-to-surface table has no rows to plot",
+                      file=sys.stderr)
+                return 1
             for key, pts in groups.items():
-                pts.sort()
+                # along the tolerances (error falling), not by time: noise
+                # would zigzag the line and scramble the label
+                pts.sort(key=lambda q: -q[1])
                 ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=key + ", tol " +
                           ", ".join(p[2] for p in pts))
             ax.set_xlabel("time per query (µs, one core)")

@@ -29,3 +29,18 @@ a = im.imread(sys.argv[1]); print(len(np.unique(a.reshape(-1, a.shape[-1]), axis
     run "$PYTHON" "$REPO_ROOT/python/sh_bench_plots.py" /dev/null plots2
     assert_failure
 }
+
+@test "sh_bench_plots.py: a speed table without rows is an error, not a blank picture" {
+    # bench_project printed a note between the table's header and its rows
+    # until 2026-12-25: the picture came out empty and the script exited 0
+    cat > results.md <<'MD'
+| method | start | tol | converged | max err / size | mean it | max it | us/query | queries/s | speed-up vs paper HW |
+|---|---|---|---|---|---|---|---|---|---|
+(reference repaired for 1 of 20000 queries)
+
+| huwallner | 65x65 scan | 1e-05 | 19432/20000 | 1.21e-01 | 8.00 | 50 | 12.106 | 82602 | 1.0 |
+MD
+    run "$PYTHON" "$REPO_ROOT/python/sh_bench_plots.py" results.md plots
+    assert_failure
+    [[ "$output" == *"no rows to plot"* ]]
+}
