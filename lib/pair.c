@@ -631,15 +631,23 @@ static double gnorm2(const nstate *s)
 }
 
 /* mode 0: minimise f (separated); mode 1: solve grad f = 0 (penetrating).
- * Returns iterations; *conv set. */
+ * Returns iterations; *conv set: 1 converged, 0 not.  handover (mode 0):
+ * *conv = 2 and an early return when the run shows linear convergence (two
+ * accepted full steps in a row each more than 0.5 times the one before, below
+ * 0.02 rad).  Near touching the separation is quadratic in the tangential
+ * offset, |a - b|^2 quartic, and the distance Newton only halves the distance
+ * per step (17-23 iterations at gap 1e-6 on bench_pair); the caller goes on
+ * with the common-normal Newton, which converges quadratically at any gap,
+ * and comes back here if that fails. */
 static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
-                   nstate *s, const sh_pair_opts *o, int *conv, sh_eval_ws *ew)
+                   nstate *s, const sh_pair_opts *o, int *conv, int handover, sh_eval_ws *ew)
 {
     sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
     sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
     nstate_eval(A, B, s, ew);
     double delta = 0.5; /* trust radius, rad (max norm) */
-    int it;
+    double sprev = -1;
+    int it, nlin = 0;
     *conv = 0;
     for (it = 1; it <= o->max_iter; it++) {
         double d[4];
@@ -664,7 +672,8 @@ static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
             sn = fmax(sn, fabs(d[k]));
         if (!isfinite(sn))
             break;
-        if (sn > delta) {
+        int full = sn <= delta;
+        if (!full) {
             for (int k = 0; k < 4; k++)
                 d[k] *= delta / sn;
             sn = delta;
@@ -690,8 +699,18 @@ static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
                 *conv = 1;
                 break;
             }
+            if (handover && mode == 0 && full) {
+                nlin = sprev > 0 && sn > 0.5 * sprev && sn < 0.02 ? nlin + 1 : 0;
+                if (nlin >= 2) {
+                    *conv = 2;
+                    break;
+                }
+            }
+            sprev = full ? sn : -1;
             delta = fmin(1.0, fmax(delta, 4 * sn));
         } else {
+            sprev = -1;
+            nlin = 0;
             delta = 0.25 * sn;
             if (delta < 1e-3 * o->tol) {
                 /* no progress possible: converged if already stationary */
@@ -928,7 +947,7 @@ int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
     if (c->converged)
         return SH_OK;
     s = s0;
-    it += newton4(A, B, 0, &s, o, &conv, w->ew);
+    it += newton4(A, B, 0, &s, o, &conv, 0, w->ew);
     fill_contact(&s, it, conv, c);
     cert_check(A, B, c);
     return SH_OK;
@@ -1804,7 +1823,7 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         }
         s = *s0;
     }
-    int it2 = newton4(A, B, 0, &s, o, &conv, w->ew);
+    int it2 = newton4(A, B, 0, &s, o, &conv, 0, w->ew);
     fill_contact(&s, it + it2, conv, c);
     if (c->gap < tnear) {
         nstate s2 = s;
@@ -2398,8 +2417,24 @@ int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
             s.ca = s.cb = 0;
             vertex_param(va, &s.u[0], &s.u[1]);
             vertex_param(vb, &s.u[2], &s.u[3]);
-            int conv, it = newton4(A, B, 0, &s, o, &conv, w->ew);
-            fill_contact(&s, it, conv, &c);
+            int conv, it = newton4(A, B, 0, &s, o, &conv, 1, w->ew);
+            if (conv == 2) {
+                /* linear phase (newton4): the common-normal Newton from
+                 * here if its root is a local minimum with a valid
+                 * certificate, else the distance Newton on to its end; the
+                 * confirming search below finds every closer minimum */
+                nstate s5 = s;
+                int it5 = newton5(A, B, &s5, o, &conv, w->ew);
+                fill_contact(&s5, it + it5, conv, &c);
+                cert_check(A, B, &c);
+                it += it5;
+                if (!(c.converged && is_contact(A, B, &s5, c.gap, 1, w->ew))) {
+                    it += newton4(A, B, 0, &s, o, &conv, 0, w->ew);
+                    fill_contact(&s, it, conv, &c);
+                }
+            } else {
+                fill_contact(&s, it, conv, &c);
+            }
             pen_check(A, B, &c, w);
         }
         if (!have || c.gap < best.gap) {
