@@ -73,6 +73,20 @@ static void place(pairconf *pc, int ia, int ib, double g, sh_pair_ws *w)
     sh_pair_body_set(&pc->B, S[ib], P[ib], &pb, NULL);
 }
 
+/* sh_pair_contacts over all pairs: seconds, contacts found in *ntot */
+static double contacts_pass(const pairconf *pcs, int npg, const sh_pair_opts *o, sh_pair_ws *w, int *ntot)
+{
+    *ntot = 0;
+    double t0 = bench_now();
+    for (int k = 0; k < npg; k++) {
+        sh_pair_contact cs[16];
+        int n;
+        sh_pair_contacts(&pcs[k].A, &pcs[k].B, o, 16, cs, &n, w, NULL);
+        *ntot += n;
+    }
+    return bench_now() - t0;
+}
+
 int main(int argc, char **argv)
 {
     int npg = argc > 1 ? atoi(argv[1]) : 200;
@@ -111,28 +125,13 @@ int main(int argc, char **argv)
         sh_pair_opts o;
         sh_pair_opts_default(&o, 1.0);
         o.d_contact = 1.2 * g + 0.01;
-        int ntot = 0;
-        double t0 = bench_now();
-        for (int k = 0; k < npg; k++) {
-            sh_pair_contact cs[16];
-            int n;
-            sh_pair_contacts(&pcs[k].A, &pcs[k].B, &o, 16, cs, &n, w, NULL);
-            ntot += n;
-        }
-        double tc = bench_now() - t0;
+        int ntot, ntd;
+        double tc = contacts_pass(pcs, npg, &o, w, &ntot);
         /* the same pairs at the simulator's searched penetration (sh-dda:
          * max_pen = 2 % of the pair's size, lib/dda.c) */
         sh_pair_opts od = o;
         od.max_pen = 0.02;
-        int ntd = 0;
-        t0 = bench_now();
-        for (int k = 0; k < npg; k++) {
-            sh_pair_contact cs[16];
-            int n;
-            sh_pair_contacts(&pcs[k].A, &pcs[k].B, &od, 16, cs, &n, w, NULL);
-            ntd += n;
-        }
-        double td = bench_now() - t0;
+        double td = contacts_pass(pcs, npg, &od, w, &ntd);
         if (only_contacts) {
             printf("| %.0e | %.0f | %.2f | %.0f | %.2f |\n", g, npg / tc, (double)ntot / npg, npg / td,
                    (double)ntd / npg);
@@ -140,7 +139,7 @@ int main(int argc, char **argv)
         }
         sh_pair_opts_default(&o, 1.0);
         int itn = 0, itmax = 0;
-        t0 = bench_now();
+        double t0 = bench_now();
         for (int k = 0; k < npg; k++) {
             int f;
             sh_pair_closest(&pcs[k].A, &pcs[k].B, 1.0, &o, &cn[k], &f, w, NULL);

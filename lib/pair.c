@@ -1192,6 +1192,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                   fmax(Q->radius, 1e-300);
     /* every listed vertex against its 8 neighbours (interior vertices by
      * fixed offsets; grid_nb across the seam and the poles) */
+    static const int NDI[8] = {-1, -1, -1, 0, 0, 1, 1, 1}, NDJ[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
     static const int NBO[8] = {-PG - 1, -PG, -PG + 1, -1, 1, PG - 1, PG, PG + 1};
     int ns = 0;
     for (int q = 0; q < cnt; q++) {
@@ -1201,7 +1202,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                 nbv[k] = v + NBO[k];
         } else {
             for (int k = 0; k < 8; k++)
-                nbv[k] = grid_nb(i, j, (k < 3) ? -1 : (k < 5 ? 0 : 1), (k < 3) ? k - 1 : (k < 5 ? 2 * k - 7 : k - 6));
+                nbv[k] = grid_nb(i, j, NDI[k], NDJ[k]);
         }
         double hi = w->val[v] - rtol, lo = w->val[v] - NEARLOCAL_RT * rtol;
         int islocal = 1, nearlocal = 1;
