@@ -2019,8 +2019,9 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
                  * drop's largest overlap is unchanged (a skip radius of
                  * 1.0 (cover_A + cover_B) lost contacts: 3x the overlap). */
                 double xa[3], xb[3];
-                body_to_world(A, A->ps->xv + 3 * sd[k].nb, xa);
-                body_to_world(B, B->ps->xv + 3 * sd[k].v, xb);
+                /* sd[k].v is P's vertex, sd[k].nb Q's (P = A on side 0) */
+                body_to_world(A, A->ps->xv + 3 * (side ? sd[k].nb : sd[k].v), xa);
+                body_to_world(B, B->ps->xv + 3 * (side ? sd[k].v : sd[k].nb), xb);
                 int near = 0;
                 for (int r = 0; r < nres && !near; r++)
                     near = res[r].converged && v3dist(xa, res[r].a) <= 0.3 * tnear &&
