@@ -630,6 +630,22 @@ static double gnorm2(const nstate *s)
     return s->g[0] * s->g[0] + s->g[1] * s->g[1] + s->g[2] * s->g[2] + s->g[3] * s->g[3];
 }
 
+/* Capture: a run from a seed whose iterate has both points within
+ * sqrt(cw->cap_r2) of a contact already found (cw->cap[0 .. ncap-1],
+ * converged ones) is converging to it; the run stops with *conv = 3 and the
+ * seed is dropped (see sh_pair_contacts).  cw NULL: no capture. */
+static int captured(const sh_pair_ws *cw, const nstate *t)
+{
+    if (!cw)
+        return 0;
+    for (int r = 0; r < cw->ncap; r++) {
+        const sh_pair_contact *c = &cw->cap[r];
+        if (c->converged && v3dist2(t->A.x, c->a) <= cw->cap_r2 && v3dist2(t->B.x, c->b) <= cw->cap_r2)
+            return 1;
+    }
+    return 0;
+}
+
 /* mode 0: minimise f (separated); mode 1: solve grad f = 0 (penetrating).
  * Returns iterations; *conv set: 1 converged, 0 not.  handover (mode 0):
  * *conv = 2 and an early return when the run shows linear convergence (two
@@ -640,7 +656,8 @@ static double gnorm2(const nstate *s)
  * with the common-normal Newton, which converges quadratically at any gap,
  * and comes back here if that fails. */
 static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
-                   nstate *s, const sh_pair_opts *o, int *conv, int handover, sh_eval_ws *ew)
+                   nstate *s, const sh_pair_opts *o, int *conv, int handover, const sh_pair_ws *cw,
+                   sh_eval_ws *ew)
 {
     sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
     sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
@@ -699,6 +716,10 @@ static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
                 *conv = 1;
                 break;
             }
+            if (captured(cw, s)) {
+                *conv = 3;
+                break;
+            }
             if (handover && mode == 0 && full) {
                 nlin = sprev > 0 && sn > 0.5 * sprev && sn < 0.02 ? nlin + 1 : 0;
                 if (nlin >= 2) {
@@ -729,11 +750,8 @@ static int newton4(const sh_pair_body *A, const sh_pair_body *B, int mode,
  * Its solutions are the contacts with signed gap s, isolated through
  * touching and penetration (an intersection point a = b is no solution
  * unless the surfaces are tangent there).  Newton with |F|^2 backtracking. */
-static double c5_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *st, double sgap,
-                      double F[5], double Jm[25], sh_eval_ws *ew)
+static double c5_resid(const nstate *st, double sgap, double F[5], double Jm[25])
 {
-    sh_pair_eval_world(A, st->ca, st->u[0], st->u[1], 2, &st->A, ew);
-    sh_pair_eval_world(B, st->cb, st->u[2], st->u[3], 2, &st->B, ew);
     const wpt *a = &st->A, *b = &st->B;
     const double *n = a->n;
     double m[3], mt[3], mp[3], c1[3], c2[3];
@@ -780,10 +798,18 @@ static double c5_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *st, 
     return f2;
 }
 
+static double c5_eval(const sh_pair_body *A, const sh_pair_body *B, nstate *st, double sgap,
+                      double F[5], double Jm[25], sh_eval_ws *ew)
+{
+    sh_pair_eval_world(A, st->ca, st->u[0], st->u[1], 2, &st->A, ew);
+    sh_pair_eval_world(B, st->cb, st->u[2], st->u[3], 2, &st->B, ew);
+    return c5_resid(st, sgap, F, Jm);
+}
+
 #define NEWTON5_STALL 6
 
 static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
-                   const sh_pair_opts *o, int *conv, sh_eval_ws *ew)
+                   const sh_pair_opts *o, int *conv, const sh_pair_ws *cw, sh_eval_ws *ew)
 {
     sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
     sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
@@ -847,6 +873,10 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
             }
             if (full && sprev > 0 && sn <= 0.1 * sprev && sn * sn * sn <= 1e-3 * o->tol * sprev * sprev) {
                 *conv = 1;
+                break;
+            }
+            if (captured(cw, s)) {
+                *conv = 3;
                 break;
             }
             sprev = full ? sn : -1;
@@ -941,13 +971,13 @@ int sh_pair_refine(const sh_pair_body *A, const sh_pair_body *B,
     s.u[3] = c->pb;
     int conv;
     nstate s0 = s;
-    int it = newton5(A, B, &s, o, &conv, w->ew);
+    int it = newton5(A, B, &s, o, &conv, NULL, w->ew);
     fill_contact(&s, it, conv, c);
     cert_check(A, B, c);
     if (c->converged)
         return SH_OK;
     s = s0;
-    it += newton4(A, B, 0, &s, o, &conv, 0, w->ew);
+    it += newton4(A, B, 0, &s, o, &conv, 0, NULL, w->ew);
     fill_contact(&s, it, conv, c);
     cert_check(A, B, c);
     return SH_OK;
@@ -1790,7 +1820,12 @@ static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const n
         return s3.f < 0 && kink_from(A, B, s3.ca, s3.u[0], s3.u[1], s3.f, it + it3, c, w);
     }
     nstate s4 = s3;
-    int it4 = newton5(A, B, &s4, o, &conv, w->ew);
+    int it4 = newton5(A, B, &s4, o, &conv, w, w->ew);
+    if (conv == 3) {
+        w->was_captured = 1;
+        c->converged = 0;
+        return 0;
+    }
     fill_contact(&s4, it + it3 + it4, conv, c);
     if (c->converged && is_contact(A, B, &s4, c->gap, 1, w->ew))
         return 1;
@@ -1813,8 +1848,13 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
     nstate s = *s0;
     int conv, it = 0;
     if (val < tnear) {
-        it = newton5(A, B, &s, o, &conv, w->ew);
+        it = newton5(A, B, &s, o, &conv, w, w->ew);
         fill_contact(&s, it, conv, c);
+        if (conv == 3) {
+            w->was_captured = 1;
+            c->converged = 0;
+            return;
+        }
         if (c->converged && is_contact(A, B, &s, c->gap, 1, w->ew))
             return;
         if (val < 0) {
@@ -1824,11 +1864,21 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
         }
         s = *s0;
     }
-    int it2 = newton4(A, B, 0, &s, o, &conv, 0, w->ew);
+    int it2 = newton4(A, B, 0, &s, o, &conv, 0, w, w->ew);
     fill_contact(&s, it + it2, conv, c);
+    if (conv == 3) {
+        w->was_captured = 1;
+        c->converged = 0;
+        return;
+    }
     if (c->gap < tnear) {
         nstate s2 = s;
-        int it3 = newton5(A, B, &s2, o, &conv, w->ew);
+        int it3 = newton5(A, B, &s2, o, &conv, w, w->ew);
+        if (conv == 3) {
+            w->was_captured = 1;
+            c->converged = 0;
+            return;
+        }
         sh_pair_contact c2;
         fill_contact(&s2, it + it2 + it3, conv, &c2);
         if (c2.converged && is_contact(A, B, &s2, c2.gap, 1, w->ew)) {
@@ -1850,6 +1900,8 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
                         double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     solve_seed1(A, B, s0, val, tnear, o, c, w);
+    if (w->was_captured)
+        return;
     if (c->converged && c->feature == 1)
         return; /* a kink (kink_min), no critical point by construction */
     /* A contact must be a local minimum over A of the signed distance phi
@@ -1932,7 +1984,10 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
                        double tnear, const sh_pair_opts *o, sh_pair_contact *c, sh_pair_ws *w)
 {
     w->has_kink2 = 0;
+    w->was_captured = 0;
     solve_seed2(A, B, s0, val, tnear, o, c, w);
+    if (w->was_captured)
+        return;
     cert_check(A, B, c);
     /* a penetrating common-normal pair must have each point inside the
      * other body: a run that wandered can end on a pair of opposite faces
@@ -1952,6 +2007,9 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
     }
 }
 
+#ifndef CAPTURE_RT
+#define CAPTURE_RT 0.1
+#endif
 /* adds c to res (at most MAXRES) unless it duplicates one; returns 1 if added */
 static int add_result(sh_pair_contact *res, int *nres, const sh_pair_contact *c, double dtol)
 {
@@ -1993,6 +2051,8 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
     seed sd[MAXSEED];
     sh_pair_contact res[MAXRES];
     int nres = 0, noverlap = 0;
+    double caprad = CAPTURE_RT * tnear;
+    w->cap_r2 = caprad * caprad;
     for (int side = 0; side < (o->both_sides ? 2 : 1); side++) {
         const sh_pair_body *P = side ? B : A, *Q = side ? A : B;
         int ns = side_seeds(P, Q, rho, fmax(o->d_contact, o->max_pen), w, sd, MAXSEED);
@@ -2019,7 +2079,6 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
                  * drop's largest overlap is unchanged (a skip radius of
                  * 1.0 (cover_A + cover_B) lost contacts: 3x the overlap). */
                 double xa[3], xb[3];
-                /* sd[k].v is P's vertex, sd[k].nb Q's (P = A on side 0) */
                 body_to_world(A, A->ps->xv + 3 * (side ? sd[k].nb : sd[k].v), xa);
                 body_to_world(B, B->ps->xv + 3 * (side ? sd[k].v : sd[k].nb), xb);
                 int near = 0;
@@ -2030,7 +2089,11 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
                     continue;
             }
             sh_pair_contact c;
+            w->cap = res;
+            w->ncap = nres;
             solve_seed(A, B, &s, sd[k].val, tnear, o, &c, w);
+            if (w->was_captured)
+                continue;
             if (add_result(res, &nres, &c, dtol) && c.gap < 0 && c.converged)
                 noverlap++;
             if (w->has_kink2 && add_result(res, &nres, &w->kink2, dtol))
@@ -2066,6 +2129,8 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
             continue;   /* moved apart: no contact to find there */
         sh_pair_contact c;
         w->warm_runs++;
+        w->cap = res;
+        w->ncap = nres;
         solve_seed(A, B, &s, val, tnear, o, &c, w);
         if (!c.converged)
             continue;
@@ -2151,7 +2216,9 @@ int sh_pair_contacts_cached(const sh_pair_body *A, const sh_pair_body *B,
             s.u[1] = c.pa;
             s.u[2] = c.tb;
             s.u[3] = c.pb;
-            /* the stored gap decides the system as in the full search */
+            /* the stored gap decides the system as in the full search (each
+             * cached contact is its own: no capture) */
+            w->ncap = 0;
             solve_seed(A, B, &s, c.gap, tnear, o, &c, w);
             /* a kink yields two contacts per solve: the full search keeps both */
             if (!c.converged || c.feature == 1 || w->has_kink2) {
@@ -2419,19 +2486,19 @@ int sh_pair_closest(const sh_pair_body *A, const sh_pair_body *B,
             s.ca = s.cb = 0;
             vertex_param(va, &s.u[0], &s.u[1]);
             vertex_param(vb, &s.u[2], &s.u[3]);
-            int conv, it = newton4(A, B, 0, &s, o, &conv, 1, w->ew);
+            int conv, it = newton4(A, B, 0, &s, o, &conv, 1, NULL, w->ew);
             if (conv == 2) {
                 /* linear phase (newton4): the common-normal Newton from
                  * here if its root is a local minimum with a valid
                  * certificate, else the distance Newton on to its end; the
                  * confirming search below finds every closer minimum */
                 nstate s5 = s;
-                int it5 = newton5(A, B, &s5, o, &conv, w->ew);
+                int it5 = newton5(A, B, &s5, o, &conv, NULL, w->ew);
                 fill_contact(&s5, it + it5, conv, &c);
                 cert_check(A, B, &c);
                 it += it5;
                 if (!(c.converged && is_contact(A, B, &s5, c.gap, 1, w->ew))) {
-                    it += newton4(A, B, 0, &s, o, &conv, 0, w->ew);
+                    it += newton4(A, B, 0, &s, o, &conv, 0, NULL, w->ew);
                     fill_contact(&s, it, conv, &c);
                 }
             } else {

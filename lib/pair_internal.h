@@ -79,6 +79,12 @@ struct sh_pair_ws {
                                64-bit lane per double: the pass vectorises) */
     sh_pair_contact kink2;  /* solve_seed: the second foot of a kink contact */
     int has_kink2;
+    /* solve_seed: contacts already found (sh_pair_contacts' results so far)
+     * that capture a run (pair.c, captured()), the squared capture radius
+     * (world), and whether the last seed's run was captured */
+    const sh_pair_contact *cap;
+    int ncap, was_captured;
+    double cap_r2;
     int warm_runs, warm_found;  /* last sh_pair_contacts call: Newton runs
                                    from warm seeds, new contacts they found */
 };
@@ -104,6 +110,11 @@ static inline double v3dist(const double a[3], const double b[3])
 {
     double d[3] = {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
     return v3norm(d);
+}
+static inline double v3dist2(const double a[3], const double b[3])
+{
+    double d[3] = {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
+    return v3dot(d, d);
 }
 static inline void matvec(const double R[9], const double x[3], double y[3])
 {
