@@ -814,11 +814,13 @@ static int newton5(const sh_pair_body *A, const sh_pair_body *B, nstate *s,
     sh_pair_param_norm(&s->ca, &s->u[0], &s->u[1]);
     sh_pair_param_norm(&s->cb, &s->u[2], &s->u[3]);
     double F[5], Jm[25];
-    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 1, &s->A, ew);
-    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 1, &s->B, ew);
+    /* the start's gap along A's normal from the same (second-order)
+     * evaluation that the system's residual and Jacobian use */
+    sh_pair_eval_world(A, s->ca, s->u[0], s->u[1], 2, &s->A, ew);
+    sh_pair_eval_world(B, s->cb, s->u[2], s->u[3], 2, &s->B, ew);
     double d0[3] = {s->B.x[0] - s->A.x[0], s->B.x[1] - s->A.x[1], s->B.x[2] - s->A.x[2]};
     double sg = v3dot(d0, s->A.n);
-    double f2 = c5_eval(A, B, s, sg, F, Jm, ew);
+    double f2 = c5_resid(s, sg, F, Jm);
     double size = fmax(A->radius, B->radius), delta = 0.5;
     /* Stagnation: |F|^2 not quartered within NEWTON5_STALL iterations ends
      * the run unconverged (a non-root minimum of the merit: on bench_pair at
