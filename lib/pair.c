@@ -304,6 +304,28 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
                     r = fmax(r, v3dist(cm, ps->xv + 3 * ps->bid[t]));
                 memcpy(ps->bsph + 4 * bk, cm, sizeof cm);
                 ps->bsph[4 * bk + 3] = r * (1 + 1e-12);
+                double nm[3] = {0, 0, 0}, h = 0;
+                for (int t = ps->bstart[bk]; t < q; t++)
+                    for (int k = 0; k < 3; k++)
+                        nm[k] += ps->nv[3 * ps->bid[t] + k];
+                double nl = v3norm(nm);
+                if (nl > 1e-3 * nq) {
+                    for (int k = 0; k < 3; k++)
+                        nm[k] /= nl;
+                    for (int t = ps->bstart[bk]; t < q; t++) {
+                        const double *x = ps->xv + 3 * ps->bid[t];
+                        double d[3] = {x[0] - cm[0], x[1] - cm[1], x[2] - cm[2]};
+                        h = fmax(h, fabs(v3dot(nm, d)));
+                    }
+                    /* rounding of the test's dot product: ~1e-16 |x - c| */
+                    h = h * (1 + 1e-12) + 1e-14 * (r + v3norm(cm));
+                } else {
+                    /* no dominant direction: the slab is the sphere */
+                    nm[0] = 0, nm[1] = 0, nm[2] = 1;
+                    h = 2 * r + 1e-14 * v3norm(cm);
+                }
+                memcpy(ps->bslab + 4 * bk, nm, sizeof nm);
+                ps->bslab[4 * bk + 3] = h;
             }
         ps->bstart[NBLK] = q;
         for (int sb = 0; sb < 16; sb++) {
@@ -397,6 +419,9 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
                     ps->sbs[sq][c][qbk] = ps->bsph[4 * b + c];
                 ps->sbs[sq][3][qbk] = ps->bcov[b] + ps->bsph[4 * b + 3];
                 ps->sbs[sq][4][qbk] = ps->bcov[b];
+                for (int c = 0; c < 3; c++)
+                    ps->sbs[sq][5 + c][qbk] = ps->bslab[4 * b + c];
+                ps->sbs[sq][8][qbk] = ps->bcov[b] + ps->bslab[4 * b + 3];
             }
     }
     /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
@@ -1125,7 +1150,8 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                 for (int qbk = 0; qbk < 16; qbk++) {
                     double ex = sbs[0][qbk] - cb[0], ey = sbs[1][qbk] - cb[1], ez = sbs[2][qbk] - cb[2];
                     double rr = rpp + sbs[3][qbk];
-                    in[qbk] = ex * ex + ey * ey + ez * ez <= rr * rr;
+                    double hn = fabs(ex * sbs[5][qbk] + ey * sbs[6][qbk] + ez * sbs[7][qbk]);
+                    in[qbk] = (ex * ex + ey * ey + ez * ez <= rr * rr) & (hn <= rpp + sbs[8][qbk]);
                 }
                 for (int qbk = 0; qbk < 16; qbk++) {
                     if (!in[qbk])
@@ -1140,12 +1166,18 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
         /* the selected Q blocks' spheres as arrays (one vector pass per
          * vertex tests them all) */
         double *scx = w->qsx, *scy = w->qsx + NBLK, *scz = w->qsx + 2 * NBLK, *scr = w->qsx + 3 * NBLK;
+        double *snx = w->qsx + 4 * NBLK, *sny = w->qsx + 5 * NBLK, *snz = w->qsx + 6 * NBLK,
+               *snh = w->qsx + 7 * NBLK;
         for (int q = 0; q < ns; q++) {
-            const double *c = qs->bsph + 4 * w->qsel[q];
+            const double *c = qs->bsph + 4 * w->qsel[q], *sl = qs->bslab + 4 * w->qsel[q];
             scx[q] = c[0];
             scy[q] = c[1];
             scz[q] = c[2];
             scr[q] = c[3];
+            snx[q] = sl[0];
+            sny[q] = sl[1];
+            snz[q] = sl[2];
+            snh[q] = sl[3];
         }
         for (int pi = pps->bstart[pb]; pi < pps->bstart[pb + 1]; pi++) {
             int v = pps->bid[pi];
@@ -1168,14 +1200,16 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
 #pragma omp simd
             for (int q = 0; q < ns; q++) {
                 double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
-                mk[q] = ex * ex + ey * ey + ez * ez < r * r;
+                double hn = fabs(ex * snx[q] + ey * sny[q] + ez * snz[q]);
+                mk[q] = (ex * ex + ey * ey + ez * ez < r * r) & (hn < sb + snh[q]);
             }
             for (int q = 0; q < ns; q++) {
                 int b = w->qsel[q];
                 if (!mk[q] || b == hint)
                     continue;
                 double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
-                if (ex * ex + ey * ey + ez * ez >= r * r)
+                if (ex * ex + ey * ey + ez * ez >= r * r ||
+                    !(fabs(ex * snx[q] + ey * sny[q] + ez * snz[q]) < sb + snh[q]))
                     continue;
                 int u = pair_block_nearest(qs, b, x0, x1, x2, &best);
                 if (u >= 0) {

@@ -38,6 +38,11 @@ struct sh_pair_shape {
     /* vertex blocks (body frame): centre xyz + radius, vertex ranges into
      * the block-ordered arrays bx, by, bz (positions) and bid (vertex ids) */
     double bsph[4 * NBLK];
+    /* per-block slab: unit normal n (the vertex normals' mean direction)
+     * and half-thickness h, |n . (x_i - centre)| <= h for the block's
+     * vertices x_i: a point farther than d + h from the block's mid-plane
+     * has no vertex of it within d (blocks are near-flat patches, h << r) */
+    double bslab[4 * NBLK];
     double ssph[4 * 16];    /* super-blocks of 4 x 4 blocks: centre + radius */
     /* per-block covering radius: every surface point of a cell (or pole
      * cap) with a corner in the block is within bcov of a corner; scov the
@@ -47,7 +52,8 @@ struct sh_pair_shape {
      * (4 (sq / 4) + qbk / 4) 16 + 4 (sq % 4) + qbk % 4): centre x, y, z,
      * radius + covering radius, covering radius (one vector pass per
      * super-block in the candidate phase) */
-    double sbs[16][5][16];
+    double sbs[16][9][16];  /* ... then the slab: nx, ny, nz, h + covering
+                               radius */
     int bstart[NBLK + 1];
     double *bx, *by, *bz;
     int *bid;
@@ -74,7 +80,8 @@ struct sh_pair_ws {
     int qblk[NBLK], qsel[NBLK];
     double qlb[NBLK];
     int cia[CNV], cib[CNV], cnb[CNV], cslot[CNV];
-    double qsx[4 * NBLK];   /* selected Q blocks' spheres: x, y, z, r rows */
+    double qsx[8 * NBLK];   /* selected Q blocks' spheres and slabs: x, y,
+                               z, r, nx, ny, nz, h rows */
     long long qmk[NBLK];    /* per-vertex mask of the selected Q blocks (a
                                64-bit lane per double: the pass vectorises) */
     sh_pair_contact kink2;  /* solve_seed: the second foot of a kink contact */
