@@ -1948,6 +1948,12 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
      * penetration next to it. */
     if (!c->converged || !(fabs(c->gap) < tnear))
         return;
+    /* a root at or above d_contact is no crossing (those sit at gap ~ 0)
+     * and is not reported: no projection for it (on bench_pair the check
+     * never found a crossing at gaps 1e-4, 1e-2, 0.1; 1/3 of its
+     * projections were for such roots) */
+    if (c->gap >= o->d_contact)
+        return;
     double size = fmax(A->radius, B->radius), f, g[2], gn;
     int cb = c->chart_b;
     double tb = c->tb, pb = c->pb;
