@@ -476,6 +476,69 @@ static void test_block_cover(void)
 }
 
 
+/* The blocks' slabs (side_seeds culls a block when a point lies farther
+ * than d + h from its mid-plane): every vertex of a block lies within h of
+ * the plane through its centre with normal n (|n| = 1), so the culling
+ * predicate never drops a block holding a vertex within d of the point:
+ * checked by brute force over each block's vertices for random points
+ * around the grain (a culled block whose nearest vertex is within d would
+ * be a miss of the exact candidate search).  The slabs must also be much
+ * thinner than the spheres, or they cull nothing (median h / r 0.06-0.09
+ * on these grains; 0.5 allows for other shapes). */
+static void test_block_slab(void)
+{
+    for (int gi = 0; gi < ngrain; gi++) {
+        const sh_pair_shape *ps = G[gi].ps;
+        double hr[NBLK];
+        int bad = 0, miss = 0, culled = 0;
+        for (int b = 0; b < NBLK; b++) {
+            const double *c = ps->bsph + 4 * b, *sl = ps->bslab + 4 * b;
+            CHECK(fabs(v3norm(sl) - 1) < 1e-12 && sl[3] > 0, "grain %d block %d: slab normal |n| = %g, h = %g",
+                  gi, b, v3norm(sl), sl[3]);
+            for (int t = ps->bstart[b]; t < ps->bstart[b + 1]; t++) {
+                const double *x = ps->xv + 3 * ps->bid[t];
+                double d[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
+                bad += !(fabs(v3dot(sl, d)) <= sl[3]);
+            }
+            hr[b] = sl[3] / c[3];
+        }
+        CHECK(bad == 0, "grain %d: %d vertices outside their block's slab", gi, bad);
+        for (int i = 1; i < NBLK; i++)   /* insertion sort for the median */
+            for (int k = i; k > 0 && hr[k] < hr[k - 1]; k--) {
+                double tmp = hr[k]; hr[k] = hr[k - 1]; hr[k - 1] = tmp;
+            }
+        CHECK(hr[NBLK / 2] < 0.5, "grain %d: median slab half-thickness / sphere radius %.3f", gi, hr[NBLK / 2]);
+        for (int q = 0; q < 2000; q++) {
+            /* a surface vertex pushed off along a random direction by up to
+             * 0.3 rmax, and a search distance up to 0.2 rmax */
+            const double *v = ps->xv + 3 * (int)(gsl_rng_uniform(rng) * PNV);
+            double x[3], u[3], len = 0;
+            for (int k = 0; k < 3; k++) {
+                u[k] = gsl_rng_uniform(rng) - 0.5;
+                len += u[k] * u[k];
+            }
+            len = sqrt(len);
+            double off = 0.3 * ps->rmax * gsl_rng_uniform(rng), dq = 0.2 * ps->rmax * gsl_rng_uniform(rng);
+            for (int k = 0; k < 3; k++)
+                x[k] = v[k] + off * u[k] / len;
+            for (int b = 0; b < NBLK; b++) {
+                const double *c = ps->bsph + 4 * b, *sl = ps->bslab + 4 * b;
+                double e[3] = {c[0] - x[0], c[1] - x[1], c[2] - x[2]};
+                if (fabs(v3dot(e, sl)) < dq + sl[3])
+                    continue;
+                culled++;
+                double dm = INFINITY;
+                for (int t = ps->bstart[b]; t < ps->bstart[b + 1]; t++)
+                    dm = fmin(dm, v3dist(x, ps->xv + 3 * ps->bid[t]));
+                miss += dm < dq;
+            }
+        }
+        CHECK(miss == 0, "grain %d: %d culled blocks hold a vertex within the search distance", gi, miss);
+        CHECK(culled > 0, "grain %d: the slab culled nothing", gi);
+        printf("#   grain %d: median h / r %.3f, %d block cullings checked\n", gi, hr[NBLK / 2], culled);
+    }
+}
+
 /* Warm seeds (sh_pair_opts.warm): the parameters of contacts found earlier
  * start Newton where the vertex search found nothing.  On random pose pairs
  * of real grains (gaps 1e-4 .. 2e-2, d_contact 0.05):
@@ -910,6 +973,7 @@ int main(void)
     RUN(test_bad_input);
     RUN(test_dense_pile_cases);
     RUN(test_block_cover);
+    RUN(test_block_slab);
     RUN(test_mixed_degrees);
     RUN(test_warm_seeds);
     RUN(test_stalled_run);
