@@ -317,7 +317,10 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
                         double d[3] = {x[0] - cm[0], x[1] - cm[1], x[2] - cm[2]};
                         h = fmax(h, fabs(v3dot(nm, d)));
                     }
-                    /* rounding of the test's dot product: ~1e-16 |x - c| */
+                    /* rounding: the tests' dot product errs by ~1e-15 |x - c|
+                     * with |x - c| < r + the search radius, and x (mapped
+                     * into this frame) by ~1e-15 |x|; the tests add
+                     * 1e-13 x the search radius, this the rest */
                     h = h * (1 + 1e-12) + 1e-14 * (r + v3norm(cm));
                 } else {
                     /* no dominant direction: the slab is the sphere */
@@ -421,7 +424,7 @@ sh_pair_shape *sh_pair_shape_alloc(const sh_shape *s, sh_status *st)
                 ps->sbs[sq][4][qbk] = ps->bcov[b];
                 for (int c = 0; c < 3; c++)
                     ps->sbs[sq][5 + c][qbk] = ps->bslab[4 * b + c];
-                ps->sbs[sq][8][qbk] = ps->bcov[b] + ps->bslab[4 * b + 3];
+                ps->sbs[sq][8][qbk] = ps->bslab[4 * b + 3];
             }
     }
     /* support cube map: h(p) <= max_v p.(x_v - c) + cover |p| */
@@ -672,7 +675,8 @@ static int captured(const sh_pair_ws *cw, const nstate *t)
 }
 
 /* mode 0: minimise f (separated); mode 1: solve grad f = 0 (penetrating).
- * Returns iterations; *conv set: 1 converged, 0 not.  handover (mode 0):
+ * Returns iterations; *conv set: 1 converged, 0 not, 3 captured (cw: see
+ * captured()).  handover (mode 0):
  * *conv = 2 and an early return when the run shows linear convergence (two
  * accepted full steps in a row each more than 0.5 times the one before, below
  * 0.02 rad).  Near touching the separation is quadratic in the tangential
@@ -1132,7 +1136,11 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
             double cb[3], rp = k * pps->bsph[4 * pb + 3], rbp = rd + k * pps->bcov[pb], qcm = 0;
             XQ((pps->bsph + 4 * pb), cb);
             /* Q blocks within d0 + both blocks' covering radii of this block
-             * (sphere bound) */
+             * (sphere bound), then those whose slab lies within the vertex
+             * search radius rb = rbp + qcm (qcm from the sphere pass, so the
+             * slab culls only blocks that hold no vertex within rb of this
+             * block's vertices: the candidates stay those of the sphere
+             * pass) */
             int ns = 0;
             for (int qq = 0; qq < nsq; qq++) {
                 int sq = sq_ok[qq];
@@ -1146,25 +1154,38 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                 const double (*sbs)[16] = qs->sbs[sq];
                 const double rpp = rbp + rp;
                 long long in[16];   /* 64-bit lanes: the pass vectorises */
+                double hx[16];      /* distance to the slab's mid-plane less h */
 #pragma omp simd
                 for (int qbk = 0; qbk < 16; qbk++) {
                     double ex = sbs[0][qbk] - cb[0], ey = sbs[1][qbk] - cb[1], ez = sbs[2][qbk] - cb[2];
                     double rr = rpp + sbs[3][qbk];
-                    double hn = fabs(ex * sbs[5][qbk] + ey * sbs[6][qbk] + ez * sbs[7][qbk]);
-                    in[qbk] = (ex * ex + ey * ey + ez * ez <= rr * rr) & (hn <= rpp + sbs[8][qbk]);
+                    hx[qbk] = fabs(ex * sbs[5][qbk] + ey * sbs[6][qbk] + ez * sbs[7][qbk]) - sbs[8][qbk];
+                    in[qbk] = ex * ex + ey * ey + ez * ez <= rr * rr;
                 }
                 for (int qbk = 0; qbk < 16; qbk++) {
                     if (!in[qbk])
                         continue;
+                    w->qlb[ns] = hx[qbk];
                     w->qsel[ns++] = (4 * (sq / 4) + qbk / 4) * 16 + 4 * (sq % 4) + qbk % 4;
                     qcm = qcm > sbs[4][qbk] ? qcm : sbs[4][qbk];
                 }
             }
+        {
+            /* a P vertex lies within rp of cb, a block vertex within h of its
+             * mid-plane: none within rb if the plane is farther than rp + rb
+             * (relative slack for the rounding of the distance) */
+            const double lim = (rbp + rp + qcm) * (1 + 1e-13);
+            int m = 0;
+            for (int q = 0; q < ns; q++)
+                if (w->qlb[q] <= lim)
+                    w->qsel[m++] = w->qsel[q];
+            ns = m;
+        }
         if (!ns)
             continue;
         int hint = -1;
-        /* the selected Q blocks' spheres as arrays (one vector pass per
-         * vertex tests them all) */
+        /* the selected Q blocks' spheres and slabs as arrays (one vector
+         * pass per vertex tests them all) */
         double *scx = w->qsx, *scy = w->qsx + NBLK, *scz = w->qsx + 2 * NBLK, *scr = w->qsx + 3 * NBLK;
         double *snx = w->qsx + 4 * NBLK, *sny = w->qsx + 5 * NBLK, *snz = w->qsx + 6 * NBLK,
                *snh = w->qsx + 7 * NBLK;
@@ -1187,7 +1208,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
             int bv = -1, bh = hint;
             /* the previous vertex's block first (neighbouring vertices have
              * neighbouring feet): a tight bound early, then every selected
-             * block whose sphere reaches within that bound */
+             * block whose sphere and slab reach within that bound */
             if (hint >= 0) {
                 int u = pair_block_nearest(qs, hint, x0, x1, x2, &best);
                 if (u >= 0) {
@@ -1201,7 +1222,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
             for (int q = 0; q < ns; q++) {
                 double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
                 double hn = fabs(ex * snx[q] + ey * sny[q] + ez * snz[q]);
-                mk[q] = (ex * ex + ey * ey + ez * ez < r * r) & (hn < sb + snh[q]);
+                mk[q] = (ex * ex + ey * ey + ez * ez < r * r) & (hn < sb * (1 + 1e-13) + snh[q]);
             }
             for (int q = 0; q < ns; q++) {
                 int b = w->qsel[q];
@@ -1209,7 +1230,7 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                     continue;
                 double ex = scx[q] - x0, ey = scy[q] - x1, ez = scz[q] - x2, r = sb + scr[q];
                 if (ex * ex + ey * ey + ez * ez >= r * r ||
-                    !(fabs(ex * snx[q] + ey * sny[q] + ez * snz[q]) < sb + snh[q]))
+                    !(fabs(ex * snx[q] + ey * sny[q] + ez * snz[q]) < sb * (1 + 1e-13) + snh[q]))
                     continue;
                 int u = pair_block_nearest(qs, b, x0, x1, x2, &best);
                 if (u >= 0) {
@@ -1856,12 +1877,9 @@ static int nested_fallback(const sh_pair_body *A, const sh_pair_body *B, const n
         return s3.f < 0 && kink_from(A, B, s3.ca, s3.u[0], s3.u[1], s3.f, it + it3, c, w);
     }
     nstate s4 = s3;
-    int it4 = newton5(A, B, &s4, o, &conv, w, w->ew);
-    if (conv == 3) {
-        w->was_captured = 1;
-        c->converged = 0;
-        return 0;
-    }
+    /* a polish of the nested minimum: no capture (a distinct root there
+     * may lie within the capture radius of a known one) */
+    int it4 = newton5(A, B, &s4, o, &conv, NULL, w->ew);
     fill_contact(&s4, it + it3 + it4, conv, c);
     if (c->converged && is_contact(A, B, &s4, c->gap, 1, w->ew))
         return 1;
@@ -1909,12 +1927,8 @@ static void solve_seed1(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
     }
     if (c->gap < tnear) {
         nstate s2 = s;
-        int it3 = newton5(A, B, &s2, o, &conv, w, w->ew);
-        if (conv == 3) {
-            w->was_captured = 1;
-            c->converged = 0;
-            return;
-        }
+        /* a polish of the distance Newton's end: no capture */
+        int it3 = newton5(A, B, &s2, o, &conv, NULL, w->ew);
         sh_pair_contact c2;
         fill_contact(&s2, it + it2 + it3, conv, &c2);
         if (c2.converged && is_contact(A, B, &s2, c2.gap, 1, w->ew)) {
@@ -1948,11 +1962,12 @@ static void solve_seed2(const sh_pair_body *A, const sh_pair_body *B, nstate *s0
      * penetration next to it. */
     if (!c->converged || !(fabs(c->gap) < tnear))
         return;
-    /* a root at or above d_contact is no crossing (those sit at gap ~ 0)
-     * and is not reported: no projection for it (on bench_pair the check
+    /* a root at or above d_contact is not reported, and one above
+     * 0.01 tnear (solve_seed1's "|gap| ~ 0") is no crossing: no
+     * projection for it (on bench_pair the check
      * never found a crossing at gaps 1e-4, 1e-2, 0.1; 1/3 of its
      * projections were for such roots) */
-    if (c->gap >= o->d_contact)
+    if (c->gap >= fmax(o->d_contact, 0.01 * tnear))
         return;
     double size = fmax(A->radius, B->radius), f, g[2], gn;
     int cb = c->chart_b;
@@ -2203,6 +2218,8 @@ int sh_pair_contacts(const sh_pair_body *A, const sh_pair_body *B,
     *n = m;
     for (int r = 0; r < m && r < max_contacts; r++)
         out[r] = res[r];
+    w->cap = NULL;   /* res is gone */
+    w->ncap = 0;
     return SH_OK;
 }
 

@@ -19,7 +19,7 @@
 #define MAXRES 64                   /* results kept per call (before output) */
 /* vertex blocks: the 65 x 65 grid cut into 16 x 16 patches of 4 x 4
  * vertices (the last row/column of patches 5 wide), each with a bounding
- * sphere; the candidate phase culls block pairs by their spheres and scans
+ * sphere and slab; the candidate phase culls block pairs by them and scans
  * the surviving blocks' vertices (structure-of-arrays, vectorisable) */
 #define NBLK 256
 #define BMAXV 25
