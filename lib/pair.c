@@ -1170,36 +1170,35 @@ __attribute__((noinline)) static int side_seeds(const sh_pair_body *P, const sh_
                     qcm = qcm > sbs[4][qbk] ? qcm : sbs[4][qbk];
                 }
             }
-        {
-            /* a P vertex lies within rp of cb, a block vertex within h of its
-             * mid-plane: none within rb if the plane is farther than rp + rb
-             * (relative slack for the rounding of the distance) */
-            const double lim = (rbp + rp + qcm) * (1 + 1e-13);
-            int m = 0;
-            for (int q = 0; q < ns; q++)
-                if (w->qlb[q] <= lim)
-                    w->qsel[m++] = w->qsel[q];
-            ns = m;
-        }
-        if (!ns)
-            continue;
-        int hint = -1;
-        /* the selected Q blocks' spheres and slabs as arrays (one vector
-         * pass per vertex tests them all) */
+        /* the slab cull (a P vertex lies within rp of cb, a block vertex
+         * within h of its mid-plane: none within rb if the plane is farther
+         * than rp + rb; relative slack for the rounding of the distance),
+         * and the kept blocks' spheres and slabs as arrays (one vector pass
+         * per vertex tests them all) */
         double *scx = w->qsx, *scy = w->qsx + NBLK, *scz = w->qsx + 2 * NBLK, *scr = w->qsx + 3 * NBLK;
         double *snx = w->qsx + 4 * NBLK, *sny = w->qsx + 5 * NBLK, *snz = w->qsx + 6 * NBLK,
                *snh = w->qsx + 7 * NBLK;
+        const double lim = (rbp + rp + qcm) * (1 + 1e-13);
+        int m = 0;
         for (int q = 0; q < ns; q++) {
+            if (!(w->qlb[q] <= lim))
+                continue;
             const double *c = qs->bsph + 4 * w->qsel[q], *sl = qs->bslab + 4 * w->qsel[q];
-            scx[q] = c[0];
-            scy[q] = c[1];
-            scz[q] = c[2];
-            scr[q] = c[3];
-            snx[q] = sl[0];
-            sny[q] = sl[1];
-            snz[q] = sl[2];
-            snh[q] = sl[3];
+            w->qsel[m] = w->qsel[q];
+            scx[m] = c[0];
+            scy[m] = c[1];
+            scz[m] = c[2];
+            scr[m] = c[3];
+            snx[m] = sl[0];
+            sny[m] = sl[1];
+            snz[m] = sl[2];
+            snh[m] = sl[3];
+            m++;
         }
+        ns = m;
+        if (!ns)
+            continue;
+        int hint = -1;
         for (int pi = pps->bstart[pb]; pi < pps->bstart[pb + 1]; pi++) {
             int v = pps->bid[pi];
             double xb[3];
@@ -2064,9 +2063,9 @@ static void solve_seed(const sh_pair_body *A, const sh_pair_body *B, nstate *s0,
     }
 }
 
-#ifndef CAPTURE_RT
+/* capture radius (captured()), x (cover_A + cover_B): 0.3 lost a contact of
+ * bench_pair, 0.1 and 0.02 none (docs/CONTACT-PAIRS.md) */
 #define CAPTURE_RT 0.1
-#endif
 /* adds c to res (at most MAXRES) unless it duplicates one; returns 1 if added */
 static int add_result(sh_pair_contact *res, int *nres, const sh_pair_contact *c, double dtol)
 {

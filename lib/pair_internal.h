@@ -52,8 +52,7 @@ struct sh_pair_shape {
      * (4 (sq / 4) + qbk / 4) 16 + 4 (sq % 4) + qbk % 4): centre x, y, z,
      * radius + covering radius, covering radius (one vector pass per
      * super-block in the candidate phase) */
-    double sbs[16][9][16];  /* ... then the slab: nx, ny, nz, h + covering
-                               radius */
+    double sbs[16][9][16];  /* ... then the slab: nx, ny, nz, h */
     int bstart[NBLK + 1];
     double *bx, *by, *bz;
     int *bid;
@@ -78,7 +77,8 @@ struct sh_pair_ws {
     double cxa[3 * CNV], cxb[3 * CNV], cval[CNV];
     /* candidate phase: Q's blocks near P, and per P block its Q blocks */
     int qblk[NBLK], qsel[NBLK];
-    double qlb[NBLK];
+    double qlb[NBLK];       /* side_seeds: a selected Q block's distance to
+                               its slab's mid-plane less h */
     int cia[CNV], cib[CNV], cnb[CNV], cslot[CNV];
     double qsx[8 * NBLK];   /* selected Q blocks' spheres and slabs: x, y,
                                z, r, nx, ny, nz, h rows */
